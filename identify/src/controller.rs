@@ -1,0 +1,289 @@
+//! Controllers of §3 (PD, eq. 3.1), §4 (PID, eq. 4.1-4.3) and §5 (PD +
+//! nonlinear compensation, eq. 5.1-5.8), in the two implementations the
+//! product needs:
+//!
+//! - [`Implementation::Continuous`]: the dissertation's simulations
+//!   (Appendix A). Force from quantized x and v, quantized itself. We update
+//!   it on a fine internal grid (`step_s`, default 0.1 ms) and hold it between
+//!   updates; results converge as the step shrinks.
+//! - [`Implementation::Sampled`]: the rig (Appendix B). Position read with the
+//!   rig's resolution, filtered error, filtered finite-difference derivative,
+//!   rectangular integral, saturation, output rounding, zero-order hold.
+//!
+//! Reference `x_d = 0` throughout, error `e = -x`.
+
+use crate::error::{finite, Error, Result};
+
+/// Which control law the rig runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Law {
+    /// eq. 3.1.
+    Pd,
+    /// eq. 4.1-4.3.
+    Pid,
+    /// eq. 5.1, 5.4, 5.6-5.8, with the compensator's force levels
+    /// `F~s+ > 0 > F~s-` (N).
+    Compensated { fs_plus_tilde_n: f64, fs_minus_tilde_n: f64 },
+}
+
+impl Law {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Law::Pd => "pd",
+            Law::Pid => "pid",
+            Law::Compensated { .. } => "compensated",
+        }
+    }
+}
+
+/// How the D/A converts the computed force to an output level.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Rounding {
+    /// Round to the nearest level (Appendix A's `Q`).
+    Nearest,
+    /// Truncate downwards, as the rig's `IFIX(VOLT + 2048)` does (Appendix B).
+    Floor,
+}
+
+/// Resolutions of measurement and output. A resolution of 0 means none.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Quantization {
+    pub position_m: f64,
+    /// Used by the continuous implementation only (the rig differentiates
+    /// the quantized position).
+    pub velocity_mps: f64,
+    pub force_n: f64,
+    pub force_rounding: Rounding,
+}
+
+impl Quantization {
+    pub const NONE: Quantization = Quantization {
+        position_m: 0.0,
+        velocity_mps: 0.0,
+        force_n: 0.0,
+        force_rounding: Rounding::Nearest,
+    };
+
+    /// The rig of §3.2: 0.000245 m, 0.0037 N, truncating D/A.
+    pub const RIG: Quantization = Quantization {
+        position_m: 0.000245,
+        velocity_mps: 0.0,
+        force_n: 0.0037,
+        force_rounding: Rounding::Floor,
+    };
+
+    /// The simulations of §4.2 and §5.4: 0.00025 m, 0.01 m/s, 0.005 N.
+    pub const DISSERTATION: Quantization = Quantization {
+        position_m: 0.00025,
+        velocity_mps: 0.01,
+        force_n: 0.005,
+        force_rounding: Rounding::Nearest,
+    };
+
+    pub fn new(position_m: f64, velocity_mps: f64, force_n: f64, force_rounding: Rounding) -> Result<Self> {
+        for (f, v) in [
+            ("quantization.position_m", position_m),
+            ("quantization.velocity_mps", velocity_mps),
+            ("quantization.force_n", force_n),
+        ] {
+            finite(f, v)?;
+            if !(0.0..=1.0).contains(&v) {
+                return Err(Error::param(f, "a resolution in [0, 1] (0 = none)", v));
+            }
+        }
+        Ok(Quantization { position_m, velocity_mps, force_n, force_rounding })
+    }
+}
+
+/// Appendix A's `Q`: round to the nearest multiple of `res` (half away from
+/// zero); `res = 0` leaves the value alone.
+#[inline]
+pub fn quantize_nearest(res: f64, value: f64) -> f64 {
+    if res > 0.0 {
+        res * (value / res).round()
+    } else {
+        value
+    }
+}
+
+#[inline]
+pub(crate) fn quantize_output(res: f64, value: f64, rounding: Rounding) -> f64 {
+    if res > 0.0 {
+        match rounding {
+            Rounding::Nearest => res * (value / res).round(),
+            Rounding::Floor => res * (value / res).floor(),
+        }
+    } else {
+        value
+    }
+}
+
+/// Controller gains (SI: N/m, N·s/m, N/(m·s)).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gains {
+    pub kp: f64,
+    pub kd: f64,
+    pub ki: f64,
+}
+
+/// The implementation of the control law.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Implementation {
+    /// The dissertation's continuous-time simulation; `step_s` is the
+    /// internal update interval of the force.
+    Continuous { step_s: f64 },
+    /// The rig's sampled controller. Filters are given as samples per time
+    /// constant (`a = 1/(1+N)`, 0 = no filter).
+    Sampled {
+        rate_hz: f64,
+        position_filter_samples: f64,
+        derivative_filter_samples: f64,
+    },
+}
+
+impl Implementation {
+    pub const DEFAULT_CONTINUOUS_STEP_S: f64 = 1e-4;
+
+    /// Interval between force updates (s).
+    pub fn period_s(&self) -> f64 {
+        match *self {
+            Implementation::Continuous { step_s } => step_s,
+            Implementation::Sampled { rate_hz, .. } => 1.0 / rate_hz,
+        }
+    }
+}
+
+/// Everything about the rig's controller.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControllerConfig {
+    pub law: Law,
+    pub gains: Gains,
+    pub implementation: Implementation,
+    /// Output saturation `|u| <= force_limit_n`; `None` = unlimited.
+    pub force_limit_n: Option<f64>,
+}
+
+/// Largest gain accepted; larger ones are almost surely a unit mistake.
+const MAX_GAIN: f64 = 1e6;
+
+impl ControllerConfig {
+    pub fn new(
+        law: Law,
+        gains: Gains,
+        implementation: Implementation,
+        force_limit_n: Option<f64>,
+    ) -> Result<Self> {
+        let Gains { kp, kd, ki } = gains;
+        finite("controller.kp", kp)?;
+        finite("controller.kd", kd)?;
+        finite("controller.ki", ki)?;
+        if !(kp > 0.0 && kp <= MAX_GAIN) {
+            return Err(Error::param("controller.kp", "a gain in (0, 1e6] N/m", kp));
+        }
+        if !(0.0..=MAX_GAIN).contains(&kd) {
+            return Err(Error::param("controller.kd", "a gain in [0, 1e6] N·s/m", kd));
+        }
+        if !(0.0..=MAX_GAIN).contains(&ki) {
+            return Err(Error::param("controller.ki", "a gain in [0, 1e6] N/(m·s)", ki));
+        }
+        match law {
+            Law::Pid if ki == 0.0 => {
+                return Err(Error::param("controller.ki", "> 0 for a pid law", ki));
+            }
+            Law::Compensated { fs_plus_tilde_n, fs_minus_tilde_n } => {
+                finite("controller.fs_plus_tilde_n", fs_plus_tilde_n)?;
+                finite("controller.fs_minus_tilde_n", fs_minus_tilde_n)?;
+                if !(fs_plus_tilde_n > 0.0) {
+                    return Err(Error::param("controller.fs_plus_tilde_n", "> 0", fs_plus_tilde_n));
+                }
+                if !(fs_minus_tilde_n < 0.0) {
+                    return Err(Error::param("controller.fs_minus_tilde_n", "< 0", fs_minus_tilde_n));
+                }
+            }
+            _ => {}
+        }
+        match implementation {
+            Implementation::Continuous { step_s } => {
+                finite("controller.step_s", step_s)?;
+                if !(1e-7..=0.1).contains(&step_s) {
+                    return Err(Error::param("controller.step_s", "an update interval in [1e-7, 0.1] s", step_s));
+                }
+            }
+            Implementation::Sampled { rate_hz, position_filter_samples, derivative_filter_samples } => {
+                finite("controller.rate_hz", rate_hz)?;
+                if !(1.0..=1e6).contains(&rate_hz) {
+                    return Err(Error::param("controller.rate_hz", "a rate in [1, 1e6] Hz", rate_hz));
+                }
+                for (f, n) in [
+                    ("controller.position_filter_samples", position_filter_samples),
+                    ("controller.derivative_filter_samples", derivative_filter_samples),
+                ] {
+                    finite(f, n)?;
+                    if !(0.0..=1e6).contains(&n) {
+                        return Err(Error::param(f, "samples per time constant in [0, 1e6] (0 = no filter)", n));
+                    }
+                }
+            }
+        }
+        if let Some(lim) = force_limit_n {
+            finite("controller.force_limit_n", lim)?;
+            if !(lim > 0.0) {
+                return Err(Error::param("controller.force_limit_n", "> 0 (omit for no limit)", lim));
+            }
+        }
+        Ok(ControllerConfig { law, gains, implementation, force_limit_n })
+    }
+}
+
+/// The state the experiment starts from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InitialState {
+    pub x_m: f64,
+    pub v_mps: f64,
+}
+
+/// What a rig ran with: SPEC §6's experiment metadata.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Experiment {
+    pub mass_kg: f64,
+    pub controller: ControllerConfig,
+    pub quantization: Quantization,
+    /// `None`: the trace starts on the cycle from an unknown state.
+    pub initial_state: Option<InitialState>,
+}
+
+impl Experiment {
+    pub fn new(
+        mass_kg: f64,
+        controller: ControllerConfig,
+        quantization: Quantization,
+        initial_state: Option<InitialState>,
+    ) -> Result<Self> {
+        finite("mass_kg", mass_kg)?;
+        if !(mass_kg > 0.0 && mass_kg <= 1e5) {
+            return Err(Error::param("mass_kg", "a mass in (0, 1e5] kg", mass_kg));
+        }
+        if let Some(s) = initial_state {
+            finite("initial_state.x_m", s.x_m)?;
+            finite("initial_state.v_mps", s.v_mps)?;
+            if s.x_m.abs() > 1e3 {
+                return Err(Error::param("initial_state.x_m", "a position within ±1000 m", s.x_m));
+            }
+            if s.v_mps.abs() > 1e3 {
+                return Err(Error::param("initial_state.v_mps", "a velocity within ±1000 m/s", s.v_mps));
+            }
+        }
+        Ok(Experiment { mass_kg, controller, quantization, initial_state })
+    }
+
+    /// The same experiment with another law (for verification runs).
+    pub fn with_law(&self, law: Law) -> Result<Self> {
+        let c = ControllerConfig::new(law, self.controller.gains, self.controller.implementation, self.controller.force_limit_n)?;
+        Experiment::new(self.mass_kg, c, self.quantization, self.initial_state)
+    }
+
+    /// The same experiment from another initial state.
+    pub fn with_initial_state(&self, s: Option<InitialState>) -> Result<Self> {
+        Experiment::new(self.mass_kg, self.controller, self.quantization, s)
+    }
+}
