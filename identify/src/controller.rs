@@ -23,7 +23,10 @@ pub enum Law {
     Pid,
     /// eq. 5.1, 5.4, 5.6-5.8, with the compensator's force levels
     /// `F~s+ > 0 > F~s-` (N).
-    Compensated { fs_plus_tilde_n: f64, fs_minus_tilde_n: f64 },
+    Compensated {
+        fs_plus_tilde_n: f64,
+        fs_minus_tilde_n: f64,
+    },
 }
 
 impl Law {
@@ -80,7 +83,12 @@ impl Quantization {
         force_rounding: Rounding::Nearest,
     };
 
-    pub fn new(position_m: f64, velocity_mps: f64, force_n: f64, force_rounding: Rounding) -> Result<Self> {
+    pub fn new(
+        position_m: f64,
+        velocity_mps: f64,
+        force_n: f64,
+        force_rounding: Rounding,
+    ) -> Result<Self> {
         for (f, v) in [
             ("quantization.position_m", position_m),
             ("quantization.velocity_mps", velocity_mps),
@@ -91,7 +99,12 @@ impl Quantization {
                 return Err(Error::param(f, "a resolution in [0, 1] (0 = none)", v));
             }
         }
-        Ok(Quantization { position_m, velocity_mps, force_n, force_rounding })
+        Ok(Quantization {
+            position_m,
+            velocity_mps,
+            force_n,
+            force_rounding,
+        })
     }
 }
 
@@ -181,23 +194,42 @@ impl ControllerConfig {
             return Err(Error::param("controller.kp", "a gain in (0, 1e6] N/m", kp));
         }
         if !(0.0..=MAX_GAIN).contains(&kd) {
-            return Err(Error::param("controller.kd", "a gain in [0, 1e6] N·s/m", kd));
+            return Err(Error::param(
+                "controller.kd",
+                "a gain in [0, 1e6] N·s/m",
+                kd,
+            ));
         }
         if !(0.0..=MAX_GAIN).contains(&ki) {
-            return Err(Error::param("controller.ki", "a gain in [0, 1e6] N/(m·s)", ki));
+            return Err(Error::param(
+                "controller.ki",
+                "a gain in [0, 1e6] N/(m·s)",
+                ki,
+            ));
         }
         match law {
             Law::Pid if ki == 0.0 => {
                 return Err(Error::param("controller.ki", "> 0 for a pid law", ki));
             }
-            Law::Compensated { fs_plus_tilde_n, fs_minus_tilde_n } => {
+            Law::Compensated {
+                fs_plus_tilde_n,
+                fs_minus_tilde_n,
+            } => {
                 finite("controller.fs_plus_tilde_n", fs_plus_tilde_n)?;
                 finite("controller.fs_minus_tilde_n", fs_minus_tilde_n)?;
                 if !(fs_plus_tilde_n > 0.0) {
-                    return Err(Error::param("controller.fs_plus_tilde_n", "> 0", fs_plus_tilde_n));
+                    return Err(Error::param(
+                        "controller.fs_plus_tilde_n",
+                        "> 0",
+                        fs_plus_tilde_n,
+                    ));
                 }
                 if !(fs_minus_tilde_n < 0.0) {
-                    return Err(Error::param("controller.fs_minus_tilde_n", "< 0", fs_minus_tilde_n));
+                    return Err(Error::param(
+                        "controller.fs_minus_tilde_n",
+                        "< 0",
+                        fs_minus_tilde_n,
+                    ));
                 }
             }
             _ => {}
@@ -206,21 +238,43 @@ impl ControllerConfig {
             Implementation::Continuous { step_s } => {
                 finite("controller.step_s", step_s)?;
                 if !(1e-7..=0.1).contains(&step_s) {
-                    return Err(Error::param("controller.step_s", "an update interval in [1e-7, 0.1] s", step_s));
+                    return Err(Error::param(
+                        "controller.step_s",
+                        "an update interval in [1e-7, 0.1] s",
+                        step_s,
+                    ));
                 }
             }
-            Implementation::Sampled { rate_hz, position_filter_samples, derivative_filter_samples } => {
+            Implementation::Sampled {
+                rate_hz,
+                position_filter_samples,
+                derivative_filter_samples,
+            } => {
                 finite("controller.rate_hz", rate_hz)?;
                 if !(1.0..=1e6).contains(&rate_hz) {
-                    return Err(Error::param("controller.rate_hz", "a rate in [1, 1e6] Hz", rate_hz));
+                    return Err(Error::param(
+                        "controller.rate_hz",
+                        "a rate in [1, 1e6] Hz",
+                        rate_hz,
+                    ));
                 }
                 for (f, n) in [
-                    ("controller.position_filter_samples", position_filter_samples),
-                    ("controller.derivative_filter_samples", derivative_filter_samples),
+                    (
+                        "controller.position_filter_samples",
+                        position_filter_samples,
+                    ),
+                    (
+                        "controller.derivative_filter_samples",
+                        derivative_filter_samples,
+                    ),
                 ] {
                     finite(f, n)?;
                     if !(0.0..=1e6).contains(&n) {
-                        return Err(Error::param(f, "samples per time constant in [0, 1e6] (0 = no filter)", n));
+                        return Err(Error::param(
+                            f,
+                            "samples per time constant in [0, 1e6] (0 = no filter)",
+                            n,
+                        ));
                     }
                 }
             }
@@ -228,10 +282,19 @@ impl ControllerConfig {
         if let Some(lim) = force_limit_n {
             finite("controller.force_limit_n", lim)?;
             if !(lim > 0.0) {
-                return Err(Error::param("controller.force_limit_n", "> 0 (omit for no limit)", lim));
+                return Err(Error::param(
+                    "controller.force_limit_n",
+                    "> 0 (omit for no limit)",
+                    lim,
+                ));
             }
         }
-        Ok(ControllerConfig { law, gains, implementation, force_limit_n })
+        Ok(ControllerConfig {
+            law,
+            gains,
+            implementation,
+            force_limit_n,
+        })
     }
 }
 
@@ -267,18 +330,36 @@ impl Experiment {
             finite("initial_state.x_m", s.x_m)?;
             finite("initial_state.v_mps", s.v_mps)?;
             if s.x_m.abs() > 1e3 {
-                return Err(Error::param("initial_state.x_m", "a position within ±1000 m", s.x_m));
+                return Err(Error::param(
+                    "initial_state.x_m",
+                    "a position within ±1000 m",
+                    s.x_m,
+                ));
             }
             if s.v_mps.abs() > 1e3 {
-                return Err(Error::param("initial_state.v_mps", "a velocity within ±1000 m/s", s.v_mps));
+                return Err(Error::param(
+                    "initial_state.v_mps",
+                    "a velocity within ±1000 m/s",
+                    s.v_mps,
+                ));
             }
         }
-        Ok(Experiment { mass_kg, controller, quantization, initial_state })
+        Ok(Experiment {
+            mass_kg,
+            controller,
+            quantization,
+            initial_state,
+        })
     }
 
     /// The same experiment with another law (for verification runs).
     pub fn with_law(&self, law: Law) -> Result<Self> {
-        let c = ControllerConfig::new(law, self.controller.gains, self.controller.implementation, self.controller.force_limit_n)?;
+        let c = ControllerConfig::new(
+            law,
+            self.controller.gains,
+            self.controller.implementation,
+            self.controller.force_limit_n,
+        )?;
         Experiment::new(self.mass_kg, c, self.quantization, self.initial_state)
     }
 

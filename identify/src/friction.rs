@@ -89,10 +89,26 @@ impl SlipCurve {
     /// Validates the signs of eq. 4.9 for `direction`:
     /// positive `f0 > 0, df >= 0, v0 >= 0, b >= 0`; negative `f0 < 0, df <= 0,
     /// v0 <= 0, b >= 0`; and `v0 != 0` whenever `df != 0`.
-    pub fn new(direction: Direction, f0_n: f64, df_n: f64, v0_mps: f64, b_nspm: f64) -> Result<Self> {
+    pub fn new(
+        direction: Direction,
+        f0_n: f64,
+        df_n: f64,
+        v0_mps: f64,
+        b_nspm: f64,
+    ) -> Result<Self> {
         let (f0f, dff, v0f, bf) = match direction {
-            Direction::Positive => ("slip_plus.f0_n", "slip_plus.df_n", "slip_plus.v0_mps", "slip_plus.b_nspm"),
-            Direction::Negative => ("slip_minus.f0_n", "slip_minus.df_n", "slip_minus.v0_mps", "slip_minus.b_nspm"),
+            Direction::Positive => (
+                "slip_plus.f0_n",
+                "slip_plus.df_n",
+                "slip_plus.v0_mps",
+                "slip_plus.b_nspm",
+            ),
+            Direction::Negative => (
+                "slip_minus.f0_n",
+                "slip_minus.df_n",
+                "slip_minus.v0_mps",
+                "slip_minus.b_nspm",
+            ),
         };
         finite(f0f, f0_n)?;
         finite(dff, df_n)?;
@@ -103,16 +119,28 @@ impl SlipCurve {
             return Err(Error::param(f0f, if s > 0.0 { "> 0" } else { "< 0" }, f0_n));
         }
         if df_n * s < 0.0 {
-            return Err(Error::param(dff, if s > 0.0 { ">= 0" } else { "<= 0" }, df_n));
+            return Err(Error::param(
+                dff,
+                if s > 0.0 { ">= 0" } else { "<= 0" },
+                df_n,
+            ));
         }
         if v0_mps * s < 0.0 {
-            return Err(Error::param(v0f, if s > 0.0 { "> 0" } else { "< 0" }, v0_mps));
+            return Err(Error::param(
+                v0f,
+                if s > 0.0 { "> 0" } else { "< 0" },
+                v0_mps,
+            ));
         }
         if b_nspm < 0.0 {
             return Err(Error::param(bf, ">= 0", b_nspm));
         }
         if df_n != 0.0 && v0_mps == 0.0 {
-            return Err(Error::param(v0f, "non-zero when the drop df_n is non-zero", v0_mps));
+            return Err(Error::param(
+                v0f,
+                "non-zero when the drop df_n is non-zero",
+                v0_mps,
+            ));
         }
         if df_n.abs() > f0_n.abs() {
             return Err(Error::param(
@@ -121,7 +149,12 @@ impl SlipCurve {
                 df_n,
             ));
         }
-        Ok(SlipCurve { f0_n, df_n, v0_mps, b_nspm })
+        Ok(SlipCurve {
+            f0_n,
+            df_n,
+            v0_mps,
+            b_nspm,
+        })
     }
 
     /// Slipping force at shifted velocity `w` (m/s): `w >= 0` for the positive
@@ -216,7 +249,12 @@ impl FrictionModel {
         )?;
         for (curve, fs, f0f, dff) in [
             (&slip_plus, fs_plus_n, "slip_plus.f0_n", "slip_plus.df_n"),
-            (&slip_minus, fs_minus_n, "slip_minus.f0_n", "slip_minus.df_n"),
+            (
+                &slip_minus,
+                fs_minus_n,
+                "slip_minus.f0_n",
+                "slip_minus.df_n",
+            ),
         ] {
             let tol = LEVEL_RTOL * fs.abs();
             let at_fs = (curve.f0_n - fs).abs() <= tol;
@@ -230,7 +268,11 @@ impl FrictionModel {
             match family {
                 Family::Coulomb => {
                     if !at_fs {
-                        return Err(Error::param(f0f, "equal to the static level (coulomb)", curve.f0_n));
+                        return Err(Error::param(
+                            f0f,
+                            "equal to the static level (coulomb)",
+                            curve.f0_n,
+                        ));
                     }
                     if curve.df_n != 0.0 {
                         return Err(Error::param(dff, "0 (coulomb has no drop)", curve.df_n));
@@ -245,12 +287,20 @@ impl FrictionModel {
                         ));
                     }
                     if curve.df_n != 0.0 {
-                        return Err(Error::param(dff, "0 (stiction drops discontinuously: use f0_n)", curve.df_n));
+                        return Err(Error::param(
+                            dff,
+                            "0 (stiction drops discontinuously: use f0_n)",
+                            curve.df_n,
+                        ));
                     }
                 }
                 Family::Exponential => {
                     if !at_fs {
-                        return Err(Error::param(f0f, "equal to the static level (exponential)", curve.f0_n));
+                        return Err(Error::param(
+                            f0f,
+                            "equal to the static level (exponential)",
+                            curve.f0_n,
+                        ));
                     }
                 }
             }
@@ -263,11 +313,24 @@ impl FrictionModel {
             slip_plus.f0_n = fs_plus_n;
             slip_minus.f0_n = fs_minus_n;
         }
-        Ok(FrictionModel { family, fs_plus_n, fs_minus_n, alpha_mps, slip_plus, slip_minus })
+        Ok(FrictionModel {
+            family,
+            fs_plus_n,
+            fs_minus_n,
+            alpha_mps,
+            slip_plus,
+            slip_minus,
+        })
     }
 
     /// Coulomb + viscous (eq. 2.12).
-    pub fn coulomb(fs_plus_n: f64, fs_minus_n: f64, b_plus: f64, b_minus: f64, alpha_mps: f64) -> Result<Self> {
+    pub fn coulomb(
+        fs_plus_n: f64,
+        fs_minus_n: f64,
+        b_plus: f64,
+        b_minus: f64,
+        alpha_mps: f64,
+    ) -> Result<Self> {
         Self::new(
             Family::Coulomb,
             fs_plus_n,
@@ -317,8 +380,20 @@ impl FrictionModel {
             fs_plus_n,
             fs_minus_n,
             alpha_mps,
-            SlipCurve::new(Direction::Positive, fs_plus_n, df_plus_n, v0_plus_mps, b_plus)?,
-            SlipCurve::new(Direction::Negative, fs_minus_n, df_minus_n, v0_minus_mps, b_minus)?,
+            SlipCurve::new(
+                Direction::Positive,
+                fs_plus_n,
+                df_plus_n,
+                v0_plus_mps,
+                b_plus,
+            )?,
+            SlipCurve::new(
+                Direction::Negative,
+                fs_minus_n,
+                df_minus_n,
+                v0_minus_mps,
+                b_minus,
+            )?,
         )
     }
 
@@ -355,7 +430,14 @@ impl FrictionModel {
 
     /// The same model with another artificial zero.
     pub fn with_alpha(&self, alpha_mps: f64) -> Result<Self> {
-        Self::new(self.family, self.fs_plus_n, self.fs_minus_n, alpha_mps, self.slip_plus, self.slip_minus)
+        Self::new(
+            self.family,
+            self.fs_plus_n,
+            self.fs_minus_n,
+            alpha_mps,
+            self.slip_plus,
+            self.slip_minus,
+        )
     }
 
     /// Sticking force, eq. 2.2: the reaction force clamped to the static levels.
@@ -428,12 +510,14 @@ mod tests {
     fn classes_of_table_4_5() {
         let c = FrictionModel::coulomb(1.744, -1.439, 0.5, 0.5, 0.01).unwrap();
         let s = FrictionModel::stiction(1.744, -1.439, 0.872, -0.719, 0.5, 0.5, 0.01).unwrap();
-        let e = FrictionModel::exponential(1.744, -1.439, 0.872, -0.719, 0.1, -0.1, 0.5, 0.5, 0.01).unwrap();
+        let e = FrictionModel::exponential(1.744, -1.439, 0.872, -0.719, 0.1, -0.1, 0.5, 0.5, 0.01)
+            .unwrap();
         assert!(!c.in_class_u());
         assert!(s.in_class_u());
         assert!(e.in_class_u());
         // An exponential drop that viscous damping outweighs at zero speed is not in U.
-        let flat = FrictionModel::exponential(4.0, -4.0, 0.01, -0.01, 1.0, -1.0, 1.0, 1.0, 0.0).unwrap();
+        let flat =
+            FrictionModel::exponential(4.0, -4.0, 0.01, -0.01, 1.0, -1.0, 1.0, 1.0, 0.0).unwrap();
         assert!(!flat.in_class_u());
     }
 

@@ -1,1 +1,379 @@
-//! (in progress)
+//! The 1-DOF plant of eq. 2.15 with the stick-slip friction of eq. 2.1, moved
+//! exactly (or, for the exponential family, by RK4 with located events) over
+//! an interval of constant applied force.
+//!
+//! Why event-driven: with a fixed step the velocity can jump across the zero
+//! band `[-alpha, alpha]` in one step and a stick is missed. Here every entry
+//! into and exit from the band is located in time, so a stick is never missed
+//! and results converge as the controller's step shrinks.
+//!
+//! Inside the band the mass is held (`dx/dt = 0`) and the velocity moves only
+//! under the force the static levels cannot hold,
+//! `m dv/dt = F - clamp(F, Fs-, Fs+)` (Appendix A's Karnopp-style model). With
+//! `alpha > 0` a breakaway towards the far side has to cross the band first,
+//! which delays it: that is the physics `alpha` carries, so it is kept.
+//!
+//! Outside the band both directions are handled as the positive one, by
+//! mirroring: `w = s (v - s alpha) >= 0`, `u' = s u`, and the curve with its
+//! signs flipped.
+
+use crate::friction::{Direction, FrictionModel, SlipCurve};
+
+/// Whether the mass is inside the zero band or slipping in a direction.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    Band,
+    Slip(Direction),
+}
+
+/// The plant's state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantState {
+    pub x_m: f64,
+    pub v_mps: f64,
+    pub mode: Mode,
+}
+
+/// What happened inside an interval, with its time offset from the
+/// interval's start.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Transition {
+    /// The velocity entered the zero band coming from `from`.
+    EnterBand {
+        dt_s: f64,
+        x_m: f64,
+        from: Direction,
+    },
+    /// The velocity left the band towards `to` under applied force `u_n`.
+    LeaveBand {
+        dt_s: f64,
+        x_m: f64,
+        to: Direction,
+        u_n: f64,
+    },
+}
+
+/// A slipping curve mirrored into the positive direction, with what the
+/// integrator needs precomputed.
+#[derive(Debug, Clone, Copy)]
+struct Curve {
+    f0: f64,
+    df: f64,
+    v0: f64,
+    b: f64,
+    /// `b / m`.
+    c: f64,
+    linear: bool,
+    /// Interval for which `g_h`, `h_h`, `decay_h` were precomputed.
+    h: f64,
+    g_h: f64,
+    h_h: f64,
+    /// RK4 substeps per interval (exponential only).
+    substeps: u32,
+}
+
+/// `G(t) = (1 - exp(-ct)) / c` (→ t as c → 0).
+#[inline]
+fn g_of(c: f64, t: f64) -> f64 {
+    let ct = c * t;
+    if ct.abs() < 1e-8 {
+        t * (1.0 - 0.5 * ct)
+    } else {
+        -(-ct).exp_m1() / c
+    }
+}
+
+/// `H(t) = ∫0^t G = (t - G(t)) / c` (→ t²/2 as c → 0).
+#[inline]
+fn h_of(c: f64, t: f64) -> f64 {
+    let ct = c * t;
+    if ct.abs() < 1e-3 {
+        t * t * (0.5 - ct / 6.0 + ct * ct / 24.0)
+    } else {
+        (t - g_of(c, t)) / c
+    }
+}
+
+impl Curve {
+    fn new(curve: &SlipCurve, d: Direction, mass: f64, h: f64) -> Self {
+        let s = d.sign();
+        let (f0, df, v0, b) = (
+            s * curve.f0_n,
+            s * curve.df_n,
+            s * curve.v0_mps,
+            curve.b_nspm,
+        );
+        let c = b / mass;
+        let linear = df == 0.0;
+        // Lipschitz constant of the right-hand side in w: |g'| <= (b + df/v0)/m.
+        let lip = if linear { c } else { (b + df / v0) / mass };
+        let substeps = if linear {
+            1
+        } else {
+            ((h * lip / 0.15).ceil() as u32).clamp(1, 10_000)
+        };
+        Curve {
+            f0,
+            df,
+            v0,
+            b,
+            c,
+            linear,
+            h,
+            g_h: g_of(c, h),
+            h_h: h_of(c, h),
+            substeps,
+        }
+    }
+
+    #[inline]
+    fn force(&self, w: f64) -> f64 {
+        if self.linear {
+            self.f0 + self.b * w
+        } else {
+            self.f0 + self.df * (-w / self.v0).exp_m1() + self.b * w
+        }
+    }
+}
+
+/// The plant with one friction model and one nominal interval.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    mass_kg: f64,
+    inv_m: f64,
+    alpha: f64,
+    fs_plus: f64,
+    fs_minus: f64,
+    plus: Curve,
+    minus: Curve,
+}
+
+/// Guard against a transition loop inside one interval (never reached by a
+/// consistent model; a stick and a breakaway take at most four).
+const MAX_TRANSITIONS: usize = 16;
+
+impl Plant {
+    /// `nominal_dt_s` is the interval the controller holds its force for;
+    /// intervals of that length take the fast precomputed path.
+    pub fn new(model: &FrictionModel, mass_kg: f64, nominal_dt_s: f64) -> Self {
+        Plant {
+            mass_kg,
+            inv_m: 1.0 / mass_kg,
+            alpha: model.alpha_mps(),
+            fs_plus: model.fs_plus_n(),
+            fs_minus: model.fs_minus_n(),
+            plus: Curve::new(
+                model.slip_plus(),
+                Direction::Positive,
+                mass_kg,
+                nominal_dt_s,
+            ),
+            minus: Curve::new(
+                model.slip_minus(),
+                Direction::Negative,
+                mass_kg,
+                nominal_dt_s,
+            ),
+        }
+    }
+
+    pub fn mass_kg(&self) -> f64 {
+        self.mass_kg
+    }
+
+    /// The state at rest at `x_m` (inside the band, at its edge on the side
+    /// `entered_from`, as a mass that just stuck is).
+    pub fn at_rest(&self, x_m: f64, entered_from: Option<Direction>) -> PlantState {
+        let v = entered_from.map_or(0.0, |d| d.sign() * self.alpha);
+        PlantState {
+            x_m,
+            v_mps: v,
+            mode: Mode::Band,
+        }
+    }
+
+    /// The state for a position and velocity.
+    pub fn state(&self, x_m: f64, v_mps: f64) -> PlantState {
+        let mode = if v_mps > self.alpha {
+            Mode::Slip(Direction::Positive)
+        } else if v_mps < -self.alpha {
+            Mode::Slip(Direction::Negative)
+        } else {
+            Mode::Band
+        };
+        PlantState { x_m, v_mps, mode }
+    }
+
+    /// Friction force (eq. 2.1) in state `s` under applied force `u_n`.
+    #[inline]
+    pub fn friction_n(&self, s: &PlantState, u_n: f64) -> f64 {
+        match s.mode {
+            Mode::Band => u_n.clamp(self.fs_minus, self.fs_plus),
+            Mode::Slip(Direction::Positive) => self.plus.force(s.v_mps - self.alpha),
+            Mode::Slip(Direction::Negative) => -self.minus.force(-(s.v_mps + self.alpha)),
+        }
+    }
+
+    /// Moves `s` over `dt_s` under constant applied force `u_n`, reporting
+    /// every band entry and exit to `on`.
+    #[inline]
+    pub fn advance(
+        &self,
+        s: &mut PlantState,
+        u_n: f64,
+        dt_s: f64,
+        on: &mut impl FnMut(Transition),
+    ) {
+        let mut done = 0.0;
+        for _ in 0..MAX_TRANSITIONS {
+            let rem = dt_s - done;
+            if rem <= 0.0 {
+                return;
+            }
+            match s.mode {
+                Mode::Band => {
+                    let net = u_n - u_n.clamp(self.fs_minus, self.fs_plus);
+                    if net == 0.0 {
+                        return; // stuck: x held, v held
+                    }
+                    let a = net * self.inv_m;
+                    let (edge, to) = if a > 0.0 {
+                        (self.alpha, Direction::Positive)
+                    } else {
+                        (-self.alpha, Direction::Negative)
+                    };
+                    let t_exit = (edge - s.v_mps) / a;
+                    if t_exit > rem {
+                        s.v_mps += a * rem;
+                        return;
+                    }
+                    let t_exit = t_exit.max(0.0);
+                    done += t_exit;
+                    s.v_mps = edge;
+                    s.mode = Mode::Slip(to);
+                    on(Transition::LeaveBand {
+                        dt_s: done,
+                        x_m: s.x_m,
+                        to,
+                        u_n,
+                    });
+                }
+                Mode::Slip(d) => {
+                    let sgn = d.sign();
+                    let curve = match d {
+                        Direction::Positive => &self.plus,
+                        Direction::Negative => &self.minus,
+                    };
+                    let w0 = (sgn * s.v_mps - self.alpha).max(0.0);
+                    let up = sgn * u_n;
+                    let xs = sgn * s.x_m;
+                    let (w1, x1, t_used, entered) = if curve.linear {
+                        self.slip_linear(curve, w0, xs, up, rem)
+                    } else {
+                        self.slip_rk4(curve, w0, xs, up, rem)
+                    };
+                    s.x_m = sgn * x1;
+                    done += t_used;
+                    if entered {
+                        s.v_mps = sgn * self.alpha;
+                        s.mode = Mode::Band;
+                        on(Transition::EnterBand {
+                            dt_s: done,
+                            x_m: s.x_m,
+                            from: d,
+                        });
+                    } else {
+                        s.v_mps = sgn * (w1 + self.alpha);
+                        return;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Closed-form motion for a linear curve: `m dw/dt = (u' - f0) - b w`.
+    /// Returns (w, x, time used, entered band).
+    #[inline]
+    fn slip_linear(&self, c: &Curve, w0: f64, x0: f64, up: f64, rem: f64) -> (f64, f64, f64, bool) {
+        let a = (up - c.f0) * self.inv_m;
+        let (g, hh) = if rem == c.h {
+            (c.g_h, c.h_h)
+        } else {
+            (g_of(c.c, rem), h_of(c.c, rem))
+        };
+        let w1 = w0 * (1.0 - c.c * g) + a * g;
+        if w1 > 0.0 || a >= 0.0 {
+            let x1 = x0 + self.alpha * rem + w0 * g + a * hh;
+            return (w1.max(0.0), x1, rem, false);
+        }
+        // Decelerating through w = 0 within the interval: G(t*) = w0 / (c w0 - a).
+        let gs = w0 / (c.c * w0 - a);
+        let ts = if c.c == 0.0 {
+            gs
+        } else {
+            -(-c.c * gs).ln_1p() / c.c
+        };
+        let ts = ts.clamp(0.0, rem);
+        let x1 = x0 + self.alpha * ts + w0 * gs + a * h_of(c.c, ts);
+        (0.0, x1, ts, true)
+    }
+
+    #[inline]
+    fn rhs(&self, c: &Curve, up: f64, w: f64) -> f64 {
+        (up - c.force(w)) * self.inv_m
+    }
+
+    /// One RK4 step of (w, x) over `h`.
+    #[inline]
+    fn rk4(&self, c: &Curve, up: f64, w: f64, h: f64) -> (f64, f64) {
+        let k1 = self.rhs(c, up, w);
+        let k2 = self.rhs(c, up, w + 0.5 * h * k1);
+        let k3 = self.rhs(c, up, w + 0.5 * h * k2);
+        let k4 = self.rhs(c, up, w + h * k3);
+        let dw = h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+        // x' = w + alpha; w at the RK stages gives x by the same weights.
+        let dx = h / 6.0 * (w + 2.0 * (w + 0.5 * h * k1) + 2.0 * (w + 0.5 * h * k2) + (w + h * k3))
+            + self.alpha * h;
+        (w + dw, dx)
+    }
+
+    /// RK4 with located zero crossing for the exponential family.
+    fn slip_rk4(&self, c: &Curve, w0: f64, x0: f64, up: f64, rem: f64) -> (f64, f64, f64, bool) {
+        let n = if rem == c.h {
+            c.substeps
+        } else {
+            ((c.substeps as f64) * rem / c.h).ceil().max(1.0) as u32
+        };
+        let hs = rem / n as f64;
+        // The flow of a 1-D autonomous ODE is monotone, so w can only reach 0
+        // when the force at w = 0 decelerates.
+        let can_stop = up < c.f0;
+        let (mut w, mut x) = (w0, x0);
+        for i in 0..n {
+            let (w1, dx) = self.rk4(c, up, w, hs);
+            if can_stop && w1 <= 0.0 {
+                // Newton on the step length tau: phi(tau) = w after RK4(tau),
+                // phi'(tau) ≈ g(phi(tau)).
+                let mut tau = hs * w / (w - w1);
+                for _ in 0..8 {
+                    let (wt, _) = self.rk4(c, up, w, tau);
+                    let g = self.rhs(c, up, wt);
+                    if g >= 0.0 {
+                        break;
+                    }
+                    let next = (tau - wt / g).clamp(0.0, hs);
+                    if (next - tau).abs() <= 1e-15 * hs.max(1e-300) + 1e-18 {
+                        tau = next;
+                        break;
+                    }
+                    tau = next;
+                }
+                let (_, dxt) = self.rk4(c, up, w, tau);
+                return (0.0, x + dxt, hs * i as f64 + tau, true);
+            }
+            w = if can_stop { w1 } else { w1.max(0.0) };
+            x += dx;
+        }
+        (w, x, rem, false)
+    }
+}

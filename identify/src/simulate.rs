@@ -1,1 +1,415 @@
-//! (in progress)
+//! The rig simulator: a [`Plant`] driven by the experiment's controller,
+//! holding each force for one controller period.
+//!
+//! [`Simulator`] steps one controller period at a time so that callers
+//! (fit, limit-cycle map, verification) can stop on their own conditions;
+//! [`simulate`] is the convenience that records a whole [`Trajectory`].
+
+use crate::controller::{
+    quantize_nearest, quantize_output, Experiment, Implementation, InitialState, Law,
+};
+use crate::error::{Error, Result};
+use crate::friction::{Direction, FrictionModel};
+use crate::plant::{Mode, Plant, PlantState, Transition};
+
+/// A located event of the motion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Event {
+    pub t_s: f64,
+    pub x_m: f64,
+    pub kind: EventKind,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EventKind {
+    /// The velocity entered the zero band (the mass stops, or reverses when
+    /// the force already exceeds the far static level).
+    Stick { from: Direction },
+    /// The mass broke free towards `to` under applied force `force_n`.
+    Breakaway { to: Direction, force_n: f64 },
+}
+
+/// The running controller: filters, integrator and quantizers.
+#[derive(Debug, Clone)]
+pub struct ControllerState {
+    law: Law,
+    kp: f64,
+    kd: f64,
+    ki: f64,
+    period: f64,
+    sampled: bool,
+    a_p: f64,
+    a_d: f64,
+    pos_res: f64,
+    vel_res: f64,
+    force_res: f64,
+    rounding: crate::controller::Rounding,
+    limit: f64,
+    /// Sampled: filtered error, filtered derivative, rectangular integral of
+    /// the error. Continuous: `integ` holds `-y = ∫e`.
+    e: f64,
+    de: f64,
+    integ: f64,
+    started: bool,
+}
+
+impl ControllerState {
+    pub fn new(exp: &Experiment) -> Self {
+        let c = &exp.controller;
+        let (sampled, a_p, a_d) = match c.implementation {
+            Implementation::Sampled {
+                position_filter_samples,
+                derivative_filter_samples,
+                ..
+            } => (
+                true,
+                1.0 / (1.0 + position_filter_samples),
+                1.0 / (1.0 + derivative_filter_samples),
+            ),
+            Implementation::Continuous { .. } => (false, 1.0, 1.0),
+        };
+        let q = &exp.quantization;
+        ControllerState {
+            law: c.law,
+            kp: c.gains.kp,
+            kd: c.gains.kd,
+            ki: if matches!(c.law, Law::Pid) {
+                c.gains.ki
+            } else {
+                0.0
+            },
+            period: c.implementation.period_s(),
+            sampled,
+            a_p,
+            a_d,
+            pos_res: q.position_m,
+            vel_res: q.velocity_mps,
+            force_res: q.force_n,
+            rounding: q.force_rounding,
+            limit: c.force_limit_n.unwrap_or(f64::INFINITY),
+            e: 0.0,
+            de: 0.0,
+            integ: 0.0,
+            started: false,
+        }
+    }
+
+    /// Sets the state of a controller that has been holding the mass at rest
+    /// at `x_m` with output `u_n`: the integrator is recovered from the force
+    /// (`u = Kp e + Ki ∫e` at rest), the filters from the reading.
+    pub fn set_at_rest(&mut self, x_m: f64, u_n: f64) {
+        let e = -quantize_nearest(self.pos_res, x_m);
+        self.e = e;
+        self.de = 0.0;
+        self.integ = if self.ki > 0.0 {
+            (u_n - self.kp * e) / self.ki
+        } else {
+            0.0
+        };
+        self.started = true;
+    }
+
+    /// The integral of the error `∫e dt` (= `-y` of eq. 4.2).
+    pub fn integral(&self) -> f64 {
+        self.integ
+    }
+
+    /// Computes the force for the next period from the true state.
+    #[inline]
+    pub fn update(&mut self, x_m: f64, v_mps: f64) -> f64 {
+        let x_meas = quantize_nearest(self.pos_res, x_m);
+        let (e, de) = if self.sampled {
+            let raw = -x_meas;
+            if self.started {
+                let e = self.a_p * raw + (1.0 - self.a_p) * self.e;
+                let de = self.a_d * (e - self.e) / self.period + (1.0 - self.a_d) * self.de;
+                self.integ += e * self.period;
+                (e, de)
+            } else {
+                self.started = true;
+                (raw, 0.0)
+            }
+        } else {
+            if self.started {
+                // y' = x: the integral advances with the reading held over the
+                // last period (rectangular, converges as the step shrinks).
+                self.integ += self.e * self.period;
+            }
+            self.started = true;
+            (-x_meas, -quantize_nearest(self.vel_res, v_mps))
+        };
+        self.e = e;
+        self.de = de;
+        let u = match self.law {
+            Law::Pd => self.kp * e + self.kd * de,
+            Law::Pid => self.kp * e + self.kd * de + self.ki * self.integ,
+            Law::Compensated {
+                fs_plus_tilde_n,
+                fs_minus_tilde_n,
+            } => {
+                // eq. 5.6 with x~_H = -F~s-/Kp, x~_L = -F~s+/Kp (Appendix B's
+                // RUNLSF): inside the extended band the proportional part is the
+                // constant level, and zero within half a quantum of x = 0.
+                let x_est = -e;
+                let x_hi = -fs_minus_tilde_n / self.kp;
+                let x_lo = -fs_plus_tilde_n / self.kp;
+                let half_q = 0.5 * self.pos_res;
+                if x_est < x_lo || x_est > x_hi {
+                    self.kp * e + self.kd * de
+                } else if x_est > half_q {
+                    fs_minus_tilde_n + self.kd * de
+                } else if x_est < -half_q {
+                    fs_plus_tilde_n + self.kd * de
+                } else {
+                    self.kd * de
+                }
+            }
+        };
+        quantize_output(
+            self.force_res,
+            u.clamp(-self.limit, self.limit),
+            self.rounding,
+        )
+    }
+}
+
+/// One recorded sample (at the start of a controller period, with the force
+/// applied over it).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    pub t_s: f64,
+    pub x_m: f64,
+    pub v_mps: f64,
+    pub u_n: f64,
+    pub friction_n: f64,
+    pub stuck: bool,
+}
+
+/// Steps plant and controller one period at a time.
+#[derive(Debug, Clone)]
+pub struct Simulator {
+    plant: Plant,
+    controller: ControllerState,
+    state: PlantState,
+    t_s: f64,
+    period: f64,
+    step: u64,
+}
+
+impl Simulator {
+    /// Starts from the experiment's initial state (at rest at 0 if none).
+    pub fn new(model: &FrictionModel, exp: &Experiment) -> Self {
+        let init = exp.initial_state.unwrap_or(InitialState {
+            x_m: 0.0,
+            v_mps: 0.0,
+        });
+        Self::from_state(model, exp, init.x_m, init.v_mps)
+    }
+
+    /// Starts from position and velocity with a fresh controller.
+    pub fn from_state(model: &FrictionModel, exp: &Experiment, x_m: f64, v_mps: f64) -> Self {
+        let period = exp.controller.implementation.period_s();
+        let plant = Plant::new(model, exp.mass_kg, period);
+        let state = plant.state(x_m, v_mps);
+        Simulator {
+            plant,
+            controller: ControllerState::new(exp),
+            state,
+            t_s: 0.0,
+            period,
+            step: 0,
+        }
+    }
+
+    /// Starts at rest at `x_m` under a controller that is applying `u_n`
+    /// (a measured stick plateau), the mass having arrived from `entered_from`.
+    pub fn at_rest(
+        model: &FrictionModel,
+        exp: &Experiment,
+        x_m: f64,
+        u_n: f64,
+        entered_from: Option<Direction>,
+    ) -> Self {
+        let mut sim = Self::from_state(model, exp, x_m, 0.0);
+        sim.state = sim.plant.at_rest(x_m, entered_from);
+        sim.controller.set_at_rest(x_m, u_n);
+        sim
+    }
+
+    pub fn time_s(&self) -> f64 {
+        self.t_s
+    }
+    pub fn state(&self) -> &PlantState {
+        &self.state
+    }
+    pub fn period_s(&self) -> f64 {
+        self.period
+    }
+    pub fn controller(&self) -> &ControllerState {
+        &self.controller
+    }
+
+    /// Advances one controller period; events go to `on_event`. Returns the
+    /// sample at the start of the period (state before, force applied).
+    #[inline]
+    pub fn step(&mut self, on_event: &mut impl FnMut(Event)) -> Sample {
+        let u = self.controller.update(self.state.x_m, self.state.v_mps);
+        let sample = Sample {
+            t_s: self.t_s,
+            x_m: self.state.x_m,
+            v_mps: self.state.v_mps,
+            u_n: u,
+            friction_n: self.plant.friction_n(&self.state, u),
+            stuck: self.is_stuck(u),
+        };
+        let t0 = self.t_s;
+        self.plant
+            .advance(&mut self.state, u, self.period, &mut |tr| {
+                on_event(match tr {
+                    Transition::EnterBand { dt_s, x_m, from } => Event {
+                        t_s: t0 + dt_s,
+                        x_m,
+                        kind: EventKind::Stick { from },
+                    },
+                    Transition::LeaveBand { dt_s, x_m, to, u_n } => Event {
+                        t_s: t0 + dt_s,
+                        x_m,
+                        kind: EventKind::Breakaway { to, force_n: u_n },
+                    },
+                })
+            });
+        self.step += 1;
+        // Multiply rather than accumulate, so time does not drift over long runs.
+        self.t_s = self.step as f64 * self.period;
+        sample
+    }
+
+    /// Held in the band by the static levels under force `u`.
+    fn is_stuck(&self, u: f64) -> bool {
+        self.state.mode == Mode::Band && self.plant.friction_n(&self.state, u) == u
+    }
+}
+
+/// What [`simulate`] records.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Record {
+    /// Every controller period.
+    EveryPeriod,
+    /// At most one sample per interval (s), on the controller's grid.
+    Every(f64),
+    /// Events only.
+    EventsOnly,
+}
+
+/// Options of [`simulate`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimOptions {
+    pub duration_s: f64,
+    pub record: Record,
+}
+
+impl SimOptions {
+    pub fn new(duration_s: f64, record: Record) -> Result<Self> {
+        if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= 1e6) {
+            return Err(Error::param(
+                "duration_s",
+                "a duration in (0, 1e6] s",
+                duration_s,
+            ));
+        }
+        if let Record::Every(dt) = record {
+            if !(dt.is_finite() && dt > 0.0) {
+                return Err(Error::param("record_every_s", "> 0", dt));
+            }
+        }
+        Ok(SimOptions { duration_s, record })
+    }
+}
+
+/// A simulated run: samples as columns, plus the located events.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Trajectory {
+    pub t_s: Vec<f64>,
+    pub x_m: Vec<f64>,
+    pub v_mps: Vec<f64>,
+    pub u_n: Vec<f64>,
+    pub friction_n: Vec<f64>,
+    pub stuck: Vec<bool>,
+    pub events: Vec<Event>,
+}
+
+impl Trajectory {
+    fn push(&mut self, s: &Sample) {
+        self.t_s.push(s.t_s);
+        self.x_m.push(s.x_m);
+        self.v_mps.push(s.v_mps);
+        self.u_n.push(s.u_n);
+        self.friction_n.push(s.friction_n);
+        self.stuck.push(s.stuck);
+    }
+    pub fn len(&self) -> usize {
+        self.t_s.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.t_s.is_empty()
+    }
+    /// Events with a positive dwell: (stick event, breakaway event) pairs.
+    pub fn sticks(&self) -> Vec<(Event, Option<Event>)> {
+        let mut out = Vec::new();
+        let mut open: Option<Event> = None;
+        for e in &self.events {
+            match e.kind {
+                EventKind::Stick { .. } => open = Some(*e),
+                EventKind::Breakaway { .. } => {
+                    if let Some(s) = open.take() {
+                        if e.t_s > s.t_s {
+                            out.push((s, Some(*e)));
+                        }
+                    }
+                }
+            }
+        }
+        if let Some(s) = open {
+            out.push((s, None));
+        }
+        out
+    }
+}
+
+/// Simulates `model` under the experiment's controller from its initial state.
+pub fn simulate(model: &FrictionModel, exp: &Experiment, options: &SimOptions) -> Trajectory {
+    let mut sim = Simulator::new(model, exp);
+    run(&mut sim, options)
+}
+
+/// Runs an already-positioned simulator for `options.duration_s` more.
+pub fn run(sim: &mut Simulator, options: &SimOptions) -> Trajectory {
+    let period = sim.period_s();
+    let n = (options.duration_s / period).round().max(1.0) as u64;
+    let mut traj = Trajectory::default();
+    let every = match options.record {
+        Record::EveryPeriod => Some(1u64),
+        Record::Every(dt) => Some(((dt / period).round() as u64).max(1)),
+        Record::EventsOnly => None,
+    };
+    if let Some(k) = every {
+        let cap = (n / k + 2) as usize;
+        traj.t_s.reserve(cap);
+        traj.x_m.reserve(cap);
+        traj.v_mps.reserve(cap);
+        traj.u_n.reserve(cap);
+        traj.friction_n.reserve(cap);
+        traj.stuck.reserve(cap);
+    }
+    let mut events = Vec::new();
+    for i in 0..n {
+        let s = sim.step(&mut |e| events.push(e));
+        if let Some(k) = every {
+            if i % k == 0 {
+                traj.push(&s);
+            }
+        }
+    }
+    traj.events = events;
+    traj
+}

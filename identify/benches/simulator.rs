@@ -1,0 +1,72 @@
+//! Simulator throughput: controller samples per second of the rig's sampled
+//! PID (200 Hz, rig quantization), per family.
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use identify::controller::*;
+use identify::friction::*;
+use identify::simulate::*;
+use std::hint::black_box;
+
+fn rig_experiment() -> Experiment {
+    let c = ControllerConfig::new(
+        Law::Pid,
+        Gains {
+            kp: 20.0,
+            kd: 0.5,
+            ki: 40.0,
+        },
+        Implementation::Sampled {
+            rate_hz: 200.0,
+            position_filter_samples: 0.0,
+            derivative_filter_samples: 0.0,
+        },
+        Some(7.6),
+    )
+    .unwrap();
+    Experiment::new(
+        1.375,
+        c,
+        Quantization::RIG,
+        Some(InitialState {
+            x_m: 0.3,
+            v_mps: 0.0,
+        }),
+    )
+    .unwrap()
+}
+
+pub fn models() -> Vec<(&'static str, FrictionModel)> {
+    vec![
+        (
+            "coulomb",
+            FrictionModel::coulomb(1.744, -1.439, 20.0, 3.0, 0.01).unwrap(),
+        ),
+        (
+            "stiction",
+            FrictionModel::stiction(1.744, -1.439, 1.69, -1.39, 20.0, 3.0, 0.01).unwrap(),
+        ),
+        (
+            "exponential",
+            FrictionModel::exponential(1.744, -1.439, 0.3, -0.25, 0.05, -0.05, 5.0, 3.0, 0.01)
+                .unwrap(),
+        ),
+    ]
+}
+
+fn throughput(c: &mut Criterion) {
+    let exp = rig_experiment();
+    let duration_s = 240.0;
+    let samples = (duration_s * 200.0) as u64;
+    let mut g = c.benchmark_group("simulate_sampled_pid_240s");
+    g.throughput(Throughput::Elements(samples));
+    g.sample_size(20);
+    for (name, model) in models() {
+        g.bench_with_input(BenchmarkId::from_parameter(name), &model, |b, m| {
+            let opts = SimOptions::new(duration_s, Record::EventsOnly).unwrap();
+            b.iter(|| black_box(simulate(black_box(m), &exp, &opts)).events.len())
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, throughput);
+criterion_main!(benches);
