@@ -1,1 +1,1260 @@
-//! (in progress)
+//! Fit of the slipping force by simulator-in-the-loop Nelder-Mead (SPEC
+//! §5.3), the search §4.4 did by hand (Table 4.11).
+//!
+//! The cost compares what a control engineer compares on a limit-cycle plot,
+//! per side and averaged over the stick events: stick position, dwell time,
+//! breakaway force, number of sticks, and the shape of each slip (the times
+//! at which it crosses 10/50/90 % of its jump), for the early and the late
+//! half of the trace. Averages survive the phase drift that ruins a
+//! pointwise misfit over 240 s, and a missed event moves an average a little
+//! instead of shifting every later match. On a start-up transient from a
+//! known state a pointwise misfit of x(t) is added, since there it is
+//! meaningful.
+//!
+//! Both sides go through the same [`trace::analyze`](crate::trace::analyze):
+//! the simulated run is logged at the measured times with the measured rest
+//! tolerance, so logging artefacts cancel.
+//!
+//! Each residual is divided by the standard error of its measured feature
+//! (spread over the sticks / sqrt(count), floored by the resolution of the
+//! log), so the cost is a chi-square and its Hessian gives uncertainties.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Mutex;
+
+use argmin::core::{CostFunction, Executor, State, TerminationReason, TerminationStatus};
+use argmin::solver::neldermead::NelderMead;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+use crate::controller::{quantize_nearest, Experiment, Law};
+use crate::error::{Error, Result};
+use crate::friction::{Direction, Family, FrictionModel, SlipCurve};
+use crate::simulate::Simulator;
+use crate::trace::{analyze, AnalysisOptions, Side, Trace, TraceAnalysis, SLIP_FRACTIONS};
+
+/// Which families to fit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FamilyChoice {
+    /// Fit all three and pick by the information criterion.
+    Auto,
+    Only(Family),
+}
+
+impl FamilyChoice {
+    pub fn parse(s: &str) -> Result<Self> {
+        if s == "auto" {
+            Ok(FamilyChoice::Auto)
+        } else {
+            Family::parse(s).map(FamilyChoice::Only).map_err(|_| {
+                Error::param("family", "one of auto, coulomb, stiction, exponential", s)
+            })
+        }
+    }
+    fn families(self) -> Vec<Family> {
+        match self {
+            FamilyChoice::Auto => Family::ALL.to_vec(),
+            FamilyChoice::Only(f) => vec![f],
+        }
+    }
+}
+
+/// Where the static levels come from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StaticLevels {
+    /// Fixed, typically from the PD sticking-limit experiment (`level_n`).
+    Fixed { fs_plus_n: f64, fs_minus_n: f64 },
+    /// Fitted with the slipping force, starting from the breakaway forces.
+    Fitted,
+}
+
+/// Options of [`fit`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct FitOptions {
+    pub family: FamilyChoice,
+    pub static_levels: StaticLevels,
+    /// Artificial zero of the fitted model (0 = the exact limit).
+    pub alpha_mps: f64,
+    pub seed: u64,
+    /// Nelder-Mead starts per family (the first from a heuristic guess, the
+    /// rest seeded at random inside the bounds).
+    pub starts: usize,
+    /// Budget of cost evaluations over the whole fit.
+    pub max_evaluations: u64,
+    /// Stop a run when the simplex's costs have a standard deviation below this.
+    pub cost_tolerance: f64,
+    /// Upper bound of the viscous coefficients (N·s/m).
+    pub b_max_nspm: f64,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions {
+            family: FamilyChoice::Auto,
+            static_levels: StaticLevels::Fitted,
+            alpha_mps: 0.0,
+            seed: 0,
+            starts: 2,
+            max_evaluations: 3000,
+            cost_tolerance: 0.05,
+            b_max_nspm: 100.0,
+        }
+    }
+}
+
+/// Progress of a running fit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FitProgress {
+    pub family: Family,
+    pub evaluations: u64,
+    pub iterations: u64,
+    pub best_cost: f64,
+}
+
+/// How the caller steers a running fit: a cancellation flag polled by every
+/// cost evaluation, and a progress callback (called from worker threads).
+pub struct FitControl<'a> {
+    pub cancel: &'a AtomicBool,
+    pub progress: &'a (dyn Fn(&FitProgress) + Sync),
+}
+
+/// Why the search stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StopReason {
+    /// Every run's simplex collapsed below the cost tolerance.
+    Converged,
+    /// The evaluation budget ran out first (the best point so far is kept).
+    MaxEvaluations,
+}
+
+impl StopReason {
+    pub fn name(self) -> &'static str {
+        match self {
+            StopReason::Converged => "converged",
+            StopReason::MaxEvaluations => "max_evaluations",
+        }
+    }
+}
+
+/// One fitted parameter with its uncertainty.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParamEstimate {
+    /// Field path in the model, e.g. `slip_plus.b_nspm`.
+    pub name: String,
+    pub value: f64,
+    /// Approximate 95 % interval, inside the parameter's bounds.
+    pub lower: f64,
+    pub upper: f64,
+    pub identifiable: bool,
+    pub note: Option<String>,
+}
+
+/// How well the best model reproduces the measured features.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Goodness {
+    pub chi2: f64,
+    pub dof: usize,
+    pub reduced_chi2: f64,
+    pub rms_stick_position_m: f64,
+    pub rms_dwell_s: f64,
+    pub rms_breakaway_n: f64,
+}
+
+/// The fit of one family.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Candidate {
+    pub family: Family,
+    pub model: FrictionModel,
+    pub cost: f64,
+    /// Akaike information criterion, `chi2 + 2k` (known-variance form).
+    pub aic: f64,
+    pub parameters: Vec<ParamEstimate>,
+    pub goodness: Goodness,
+    pub evaluations: u64,
+    pub iterations: u64,
+    pub stop_reason: StopReason,
+}
+
+/// The result of [`fit`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct FitReport {
+    /// The chosen candidate's model.
+    pub model: FrictionModel,
+    pub family: Family,
+    pub cost: f64,
+    pub evaluations: u64,
+    pub iterations: u64,
+    pub stop_reason: StopReason,
+    pub parameters: Vec<ParamEstimate>,
+    pub goodness: Goodness,
+    /// All fitted families, best (lowest AIC) first.
+    pub candidates: Vec<Candidate>,
+    /// The measured trace's analysis the fit worked from.
+    pub analysis: TraceAnalysis,
+    pub static_levels: StaticLevels,
+    pub notes: Vec<String>,
+}
+
+impl FitReport {
+    /// Models at the edges of the uncertainty: each identifiable parameter
+    /// moved to either end of its interval, the others at their best values.
+    pub fn edge_models(&self) -> Vec<(String, FrictionModel)> {
+        let spec = spec_for(self.family, &self.static_levels, &self.analysis, 100.0);
+        let best: Vec<f64> = self.parameters.iter().map(|p| p.value).collect();
+        let mut out = Vec::new();
+        for (i, p) in self.parameters.iter().enumerate() {
+            for (label, v) in [("lower", p.lower), ("upper", p.upper)] {
+                let mut vals = best.clone();
+                vals[i] = v;
+                if let Ok(m) = spec.model_from_values(&vals, self.model.alpha_mps()) {
+                    out.push((format!("{} at {label} ({v:.4})", p.name), m));
+                }
+            }
+        }
+        out
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Parameters and their transforms
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Kind {
+    FsPlus,
+    FsMinus,
+    /// Kinetic level as a fraction of the static level (stiction).
+    F0Frac(Direction),
+    /// Drop as a fraction of the static level (exponential).
+    DropFrac(Direction),
+    V0(Direction),
+    B(Direction),
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Param {
+    kind: Kind,
+    name: &'static str,
+    lo: f64,
+    hi: f64,
+    log: bool,
+    guess: f64,
+}
+
+impl Param {
+    /// Unconstrained z → bounded value (logistic, on a log scale if `log`):
+    /// bounds are held by the transform, never by clipping.
+    fn value(&self, z: f64) -> f64 {
+        let s = 1.0 / (1.0 + (-z).exp());
+        if self.log {
+            (self.lo.ln() + (self.hi.ln() - self.lo.ln()) * s).exp()
+        } else {
+            self.lo + (self.hi - self.lo) * s
+        }
+    }
+    fn z(&self, value: f64) -> f64 {
+        let s = if self.log {
+            (value.ln() - self.lo.ln()) / (self.hi.ln() - self.lo.ln())
+        } else {
+            (value - self.lo) / (self.hi - self.lo)
+        };
+        let s = s.clamp(1e-6, 1.0 - 1e-6);
+        (s / (1.0 - s)).ln()
+    }
+}
+
+#[derive(Debug, Clone)]
+struct Spec {
+    family: Family,
+    params: Vec<Param>,
+    fs_plus: f64,
+    fs_minus: f64,
+}
+
+fn spec_for(family: Family, levels: &StaticLevels, a: &TraceAnalysis, b_max: f64) -> Spec {
+    let mut params = Vec::new();
+    let (fs_plus, fs_minus) = match *levels {
+        StaticLevels::Fixed {
+            fs_plus_n,
+            fs_minus_n,
+        } => (fs_plus_n, fs_minus_n),
+        StaticLevels::Fitted => {
+            let p = a.fs_plus_breakaway_n().unwrap_or(1.0).abs().max(1e-3);
+            let m = -a.fs_minus_breakaway_n().unwrap_or(-1.0).abs().max(1e-3);
+            params.push(Param {
+                kind: Kind::FsPlus,
+                name: "fs_plus_n",
+                lo: 0.7 * p,
+                hi: 1.3 * p,
+                log: false,
+                guess: p,
+            });
+            params.push(Param {
+                kind: Kind::FsMinus,
+                name: "fs_minus_n",
+                lo: 1.3 * m,
+                hi: 0.7 * m,
+                log: false,
+                guess: m,
+            });
+            (p, m)
+        }
+    };
+    use Direction::{Negative as N, Positive as P};
+    match family {
+        Family::Coulomb => {}
+        Family::Stiction => {
+            params.push(Param {
+                kind: Kind::F0Frac(P),
+                name: "slip_plus.f0_n",
+                lo: 0.05,
+                hi: 0.9995,
+                log: false,
+                guess: 0.9,
+            });
+            params.push(Param {
+                kind: Kind::F0Frac(N),
+                name: "slip_minus.f0_n",
+                lo: 0.05,
+                hi: 0.9995,
+                log: false,
+                guess: 0.9,
+            });
+        }
+        Family::Exponential => {
+            params.push(Param {
+                kind: Kind::DropFrac(P),
+                name: "slip_plus.df_n",
+                lo: 5e-4,
+                hi: 0.95,
+                log: false,
+                guess: 0.1,
+            });
+            params.push(Param {
+                kind: Kind::DropFrac(N),
+                name: "slip_minus.df_n",
+                lo: 5e-4,
+                hi: 0.95,
+                log: false,
+                guess: 0.1,
+            });
+            params.push(Param {
+                kind: Kind::V0(P),
+                name: "slip_plus.v0_mps",
+                lo: 1e-4,
+                hi: 2.0,
+                log: true,
+                guess: 0.05,
+            });
+            params.push(Param {
+                kind: Kind::V0(N),
+                name: "slip_minus.v0_mps",
+                lo: 1e-4,
+                hi: 2.0,
+                log: true,
+                guess: 0.05,
+            });
+        }
+    }
+    params.push(Param {
+        kind: Kind::B(P),
+        name: "slip_plus.b_nspm",
+        lo: 0.0,
+        hi: b_max,
+        log: false,
+        guess: 1.0,
+    });
+    params.push(Param {
+        kind: Kind::B(N),
+        name: "slip_minus.b_nspm",
+        lo: 0.0,
+        hi: b_max,
+        log: false,
+        guess: 1.0,
+    });
+    Spec {
+        family,
+        params,
+        fs_plus,
+        fs_minus,
+    }
+}
+
+impl Spec {
+    fn values(&self, z: &[f64]) -> Vec<f64> {
+        self.params
+            .iter()
+            .zip(z)
+            .map(|(p, &z)| p.value(z))
+            .collect()
+    }
+
+    /// Model from natural values (fractions resolved against Fs).
+    fn model_from_values(&self, vals: &[f64], alpha: f64) -> Result<FrictionModel> {
+        let (mut fsp, mut fsm) = (self.fs_plus, self.fs_minus);
+        for (p, &v) in self.params.iter().zip(vals) {
+            match p.kind {
+                Kind::FsPlus => fsp = v,
+                Kind::FsMinus => fsm = v,
+                _ => {}
+            }
+        }
+        // [f0, df, v0, b] per direction: index 0 positive, 1 negative.
+        let mut c = [[fsp, 0.0, 0.0, 0.0], [fsm, 0.0, 0.0, 0.0]];
+        let ix = |d: Direction| usize::from(d == Direction::Negative);
+        for (p, &v) in self.params.iter().zip(vals) {
+            match p.kind {
+                Kind::F0Frac(d) => {
+                    c[ix(d)][0] = v * if d == Direction::Positive { fsp } else { fsm }
+                }
+                Kind::DropFrac(d) => {
+                    c[ix(d)][1] = v * if d == Direction::Positive { fsp } else { fsm }
+                }
+                Kind::V0(d) => c[ix(d)][2] = v * d.sign(),
+                Kind::B(d) => c[ix(d)][3] = v,
+                _ => {}
+            }
+        }
+        let curve = |d: Direction| {
+            let t = c[ix(d)];
+            SlipCurve::new(d, t[0], t[1], t[2], t[3])
+        };
+        FrictionModel::new(
+            self.family,
+            fsp,
+            fsm,
+            alpha,
+            curve(Direction::Positive)?,
+            curve(Direction::Negative)?,
+        )
+    }
+
+    /// Natural value of a parameter as the model reports it (N for levels).
+    fn reported(&self, p: &Param, v: f64, model: &FrictionModel) -> f64 {
+        match p.kind {
+            Kind::F0Frac(d) => v * model.static_level_n(d),
+            Kind::DropFrac(d) => v * model.static_level_n(d),
+            Kind::V0(d) => v * d.sign(),
+            _ => v,
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Features
+
+/// A measured feature with its standard error.
+#[derive(Debug, Clone, Copy)]
+struct Feature {
+    value: f64,
+    sigma: f64,
+}
+
+/// Feature vector layout: for side (plus, minus) × half (early, late):
+/// count, mean x, mean dwell, mean breakaway; then per side of origin of the
+/// slip × half: the three fraction times.
+const PER_GROUP: usize = 4 + SLIP_FRACTIONS.len();
+const N_FEATURES: usize = 4 * PER_GROUP;
+
+#[derive(Debug, Clone, Copy)]
+enum FeatureKind {
+    Count,
+    Position,
+    Dwell,
+    Force,
+    Time,
+}
+
+fn kind_of(i: usize) -> FeatureKind {
+    match i % PER_GROUP {
+        0 => FeatureKind::Count,
+        1 => FeatureKind::Position,
+        2 => FeatureKind::Dwell,
+        3 => FeatureKind::Force,
+        _ => FeatureKind::Time,
+    }
+}
+
+#[derive(Clone, Copy)]
+struct Floors {
+    x_m: f64,
+    t_s: f64,
+    f_n: f64,
+}
+
+/// Length of the coarse stage's window (s).
+const COARSE_WINDOW_S: f64 = 80.0;
+
+fn features(a: &TraceAnalysis, split_s: f64, floors: &Floors) -> [Option<Feature>; N_FEATURES] {
+    let mut out = [None; N_FEATURES];
+    let stat = |vals: &[f64], floor: f64| -> Option<Feature> {
+        if vals.is_empty() {
+            return None;
+        }
+        let n = vals.len() as f64;
+        let mean = vals.iter().sum::<f64>() / n;
+        let var = if vals.len() > 1 {
+            vals.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)
+        } else {
+            0.0
+        };
+        Some(Feature {
+            value: mean,
+            sigma: (var / n + floor * floor).sqrt(),
+        })
+    };
+    for (si, side) in [Side::Plus, Side::Minus].into_iter().enumerate() {
+        for half in 0..2 {
+            let g = (si * 2 + half) * PER_GROUP;
+            let in_half = |t: f64| if half == 0 { t < split_s } else { t >= split_s };
+            let sticks: Vec<_> = a
+                .sticks
+                .iter()
+                .filter(|s| s.side == side && in_half(s.start_s))
+                .collect();
+            let n = sticks.len() as f64;
+            out[g] = Some(Feature {
+                value: n,
+                sigma: 0.5 + 0.05 * n,
+            });
+            let xs: Vec<f64> = sticks.iter().map(|s| s.x_m).collect();
+            out[g + 1] = stat(&xs, floors.x_m);
+            let dw: Vec<f64> = sticks
+                .iter()
+                .filter(|s| s.start_index > 0 && s.breakaway_force_n.is_some())
+                .map(|s| s.dwell_s)
+                .collect();
+            out[g + 2] = stat(&dw, floors.t_s);
+            let fb: Vec<f64> = sticks.iter().filter_map(|s| s.breakaway_force_n).collect();
+            out[g + 3] = stat(&fb, floors.f_n);
+            let slips: Vec<_> = a
+                .slips
+                .iter()
+                .filter(|s| s.from_side == side && in_half(s.start_s))
+                .collect();
+            for k in 0..SLIP_FRACTIONS.len() {
+                let v: Vec<f64> = slips
+                    .iter()
+                    .map(|s| s.fraction_times_s[k])
+                    .filter(|&v| v > 0.0)
+                    .collect();
+                out[g + 4 + k] = stat(&v, floors.t_s);
+            }
+        }
+    }
+    out
+}
+
+/// Residual of a missing feature (or a spurious one), in standard errors.
+const MISSING_RESIDUAL: f64 = 10.0;
+/// Cap of a single residual: keeps the cost finite whatever the model does.
+const MAX_RESIDUAL: f64 = 1e3;
+
+// ---------------------------------------------------------------------------
+// The problem
+
+/// Everything fixed during a fit.
+struct Context<'a> {
+    exp: &'a Experiment,
+    /// Measured times from the start of the simulated window, relative.
+    log_t: Vec<f64>,
+    start: Start,
+    measured: [Option<Feature>; N_FEATURES],
+    split_s: f64,
+    floors: Floors,
+    analysis_opts: AnalysisOptions,
+    /// Samples and x of the transient used for a pointwise misfit.
+    transient: Option<(usize, Vec<f64>, f64)>,
+    alpha: f64,
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Start {
+    Known {
+        x_m: f64,
+        v_mps: f64,
+    },
+    Plateau {
+        x_m: f64,
+        u_n: f64,
+        entered_from: Option<Direction>,
+    },
+}
+
+impl Context<'_> {
+    /// Simulates the model over the measured window, logged like the trace.
+    fn simulated_trace(&self, model: &FrictionModel) -> Option<Trace> {
+        let mut sim = match self.start {
+            Start::Known { x_m, v_mps } => Simulator::from_state(model, self.exp, x_m, v_mps),
+            Start::Plateau {
+                x_m,
+                u_n,
+                entered_from,
+            } => Simulator::at_rest(model, self.exp, x_m, u_n, entered_from),
+        };
+        let q = self.exp.quantization.position_m;
+        let n = self.log_t.len();
+        let mut t = Vec::with_capacity(n);
+        let mut x = Vec::with_capacity(n);
+        let mut u = Vec::with_capacity(n);
+        let mut k = 0;
+        let end = self.log_t[n - 1];
+        while k < n {
+            let s = sim.step(&mut |_| {});
+            let t_next = sim.time_s();
+            let x_next = sim.state().x_m;
+            while k < n && self.log_t[k] < t_next {
+                // Linear between controller samples: the plant moves smoothly
+                // within a period, while the force is held.
+                let f = ((self.log_t[k] - s.t_s) / (t_next - s.t_s)).clamp(0.0, 1.0);
+                let xi = s.x_m + f * (x_next - s.x_m);
+                t.push(self.log_t[k]);
+                x.push(quantize_nearest(q, xi));
+                u.push(s.u_n);
+                k += 1;
+            }
+            if !x_next.is_finite() || x_next.abs() > 1e3 || t_next > end + 1.0 {
+                break;
+            }
+        }
+        if t.len() < n {
+            return None;
+        }
+        Trace::new(t, x, u).ok()
+    }
+
+    fn residuals(&self, model: &FrictionModel) -> Vec<f64> {
+        let Some(tr) = self.simulated_trace(model) else {
+            return vec![MISSING_RESIDUAL; N_FEATURES];
+        };
+        let a = analyze(&tr, &self.analysis_opts);
+        let sim = features(&a, self.split_s, &self.floors);
+        let mut r = Vec::with_capacity(N_FEATURES + 1);
+        for (m, s) in self.measured.iter().zip(sim.iter()) {
+            let v = match (m, s) {
+                (Some(m), Some(s)) => (s.value - m.value) / m.sigma,
+                (Some(_), None) | (None, Some(_)) => MISSING_RESIDUAL,
+                (None, None) => 0.0,
+            };
+            r.push(if v.is_finite() {
+                v.clamp(-MAX_RESIDUAL, MAX_RESIDUAL)
+            } else {
+                MAX_RESIDUAL
+            });
+        }
+        if let Some((len, ref xm, sigma)) = self.transient {
+            let ms = tr.x_m()[..len]
+                .iter()
+                .zip(xm)
+                .map(|(a, b)| (a - b).powi(2))
+                .sum::<f64>()
+                / len as f64;
+            let v = ms.sqrt() / sigma;
+            r.push(if v.is_finite() {
+                v.min(MAX_RESIDUAL)
+            } else {
+                MAX_RESIDUAL
+            });
+        }
+        r
+    }
+}
+
+struct Run<'a> {
+    ctx: &'a Context<'a>,
+    spec: &'a Spec,
+    evals: AtomicU64,
+    budget: u64,
+    best: Mutex<(f64, Vec<f64>)>,
+    /// Every evaluated point, for the uncertainty.
+    visited: Mutex<Vec<(f64, Vec<f64>)>>,
+    control: &'a FitControl<'a>,
+    shared_evals: &'a AtomicU64,
+    shared_best: &'a Mutex<f64>,
+    iterations: AtomicU64,
+}
+
+/// A distinct error tells the run's driver that the budget or the caller
+/// stopped it; the best point so far is kept in `Run::best`.
+#[derive(Debug, thiserror::Error)]
+#[error("stopped")]
+struct Stopped;
+
+fn chi2(r: &[f64]) -> f64 {
+    r.iter().map(|v| v * v).sum()
+}
+
+/// argmin takes its problem by value: a borrowed view of the run.
+struct RunRef<'r, 'a>(&'r Run<'a>);
+
+impl CostFunction for RunRef<'_, '_> {
+    type Param = Vec<f64>;
+    type Output = f64;
+
+    fn cost(&self, z: &Vec<f64>) -> std::result::Result<f64, argmin::core::Error> {
+        let this = self.0;
+        this.cost_of(z)
+    }
+}
+
+impl Run<'_> {
+    fn cost_of(&self, z: &[f64]) -> std::result::Result<f64, argmin::core::Error> {
+        let n = self.evals.fetch_add(1, Ordering::Relaxed);
+        let in_init = n <= self.spec.params.len() as u64;
+        if self.control.cancel.load(Ordering::Relaxed) || n >= self.budget {
+            // argmin's initial simplex unwraps its costs: answer it with a
+            // finite cost and stop only afterwards.
+            if in_init {
+                return Ok(MAX_RESIDUAL * MAX_RESIDUAL);
+            }
+            return Err(Stopped.into());
+        }
+        let vals = self.spec.values(z);
+        let cost = match self.spec.model_from_values(&vals, self.ctx.alpha) {
+            Ok(model) => chi2(&self.ctx.residuals(&model)),
+            Err(_) => MAX_RESIDUAL * MAX_RESIDUAL,
+        };
+        let cost = if cost.is_finite() {
+            cost
+        } else {
+            MAX_RESIDUAL * MAX_RESIDUAL
+        };
+        {
+            let mut b = self.best.lock().unwrap_or_else(|e| e.into_inner());
+            if cost < b.0 {
+                *b = (cost, z.to_vec());
+            }
+        }
+        self.visited
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .push((cost, z.to_vec()));
+        let total = self.shared_evals.fetch_add(1, Ordering::Relaxed) + 1;
+        let best = {
+            let mut sb = self.shared_best.lock().unwrap_or_else(|e| e.into_inner());
+            if cost < *sb {
+                *sb = cost;
+            }
+            *sb
+        };
+        if total % 16 == 0 {
+            (self.control.progress)(&FitProgress {
+                family: self.spec.family,
+                evaluations: total,
+                iterations: self.iterations.load(Ordering::Relaxed),
+                best_cost: best,
+            });
+        }
+        Ok(cost)
+    }
+}
+
+struct RunResult {
+    visited: Vec<(f64, Vec<f64>)>,
+    cost: f64,
+    z: Vec<f64>,
+    evals: u64,
+    iterations: u64,
+    converged: bool,
+}
+
+fn run_nelder_mead(run: &Run, z0: Vec<f64>, step: f64, tol: f64, max_iters: u64) -> RunResult {
+    let mut simplex = vec![z0.clone()];
+    for i in 0..z0.len() {
+        let mut v = z0.clone();
+        v[i] += step;
+        simplex.push(v);
+    }
+    let solver = NelderMead::new(simplex)
+        .with_sd_tolerance(tol)
+        .expect("tolerance is positive");
+    let res = Executor::new(RunRef(run), solver)
+        .configure(|s| s.max_iters(max_iters))
+        .run();
+    let (iters, converged) = match &res {
+        Ok(r) => (
+            r.state().get_iter(),
+            matches!(
+                r.state().get_termination_status(),
+                TerminationStatus::Terminated(TerminationReason::SolverConverged)
+            ),
+        ),
+        Err(_) => (0, false),
+    };
+    run.iterations.fetch_add(iters, Ordering::Relaxed);
+    let (cost, z) = run.best.lock().unwrap_or_else(|e| e.into_inner()).clone();
+    let visited = std::mem::take(&mut *run.visited.lock().unwrap_or_else(|e| e.into_inner()));
+    RunResult {
+        visited,
+        cost,
+        z,
+        evals: run.evals.load(Ordering::Relaxed),
+        iterations: iters,
+        converged,
+    }
+}
+
+// ---------------------------------------------------------------------------
+// The fit
+
+/// Fits the slipping force (and, if asked, the static levels) to a PID
+/// limit-cycle trace taken with `exp`.
+pub fn fit(
+    trace: &Trace,
+    exp: &Experiment,
+    options: &FitOptions,
+    control: &FitControl,
+) -> Result<FitReport> {
+    if !matches!(exp.controller.law, Law::Pid) {
+        return Err(Error::param(
+            "controller.law",
+            "pid (the fit reads a PID limit-cycle trace)",
+            exp.controller.law.name(),
+        ));
+    }
+    if !(options.alpha_mps >= 0.0 && options.alpha_mps.is_finite()) {
+        return Err(Error::param("alpha_mps", ">= 0", options.alpha_mps));
+    }
+    if let StaticLevels::Fixed {
+        fs_plus_n,
+        fs_minus_n,
+    } = options.static_levels
+    {
+        if !(fs_plus_n > 0.0 && fs_minus_n < 0.0 && fs_plus_n.is_finite() && fs_minus_n.is_finite())
+        {
+            return Err(Error::param(
+                "static_levels",
+                "fs_plus_n > 0 > fs_minus_n",
+                format!("{fs_plus_n}/{fs_minus_n}"),
+            ));
+        }
+    }
+    let q = exp.quantization.position_m;
+    let analysis_opts = AnalysisOptions::for_quantum(q);
+    let full = analyze(trace, &analysis_opts);
+
+    // Where the simulation starts.
+    let (start, i0, mut notes) = match exp.initial_state {
+        Some(s) => (
+            Start::Known {
+                x_m: s.x_m,
+                v_mps: s.v_mps,
+            },
+            0usize,
+            vec!["simulation starts from the known initial state".to_string()],
+        ),
+        None => {
+            let Some(p) = full.sticks.first() else {
+                return Err(Error::InsufficientData(
+                    "no stick plateau in the trace and no initial_state: nothing to start the simulation from".into(),
+                ));
+            };
+            let entered = p.entered_from.or(Some(if p.x_m >= 0.0 {
+                Direction::Positive
+            } else {
+                Direction::Negative
+            }));
+            (
+                Start::Plateau { x_m: p.x_m, u_n: trace.u_n()[p.start_index], entered_from: entered },
+                p.start_index,
+                vec![format!(
+                    "no initial state: simulation starts at rest on the first stick plateau (t = {:.3} s, x = {:.5} m), integrator recovered from the logged force",
+                    trace.t_s()[p.start_index],
+                    p.x_m
+                )],
+            )
+        }
+    };
+    let t0 = trace.t_s()[i0];
+    let window = Trace::new(
+        trace.t_s()[i0..].iter().map(|t| t - t0).collect(),
+        trace.x_m()[i0..].to_vec(),
+        trace.u_n()[i0..].to_vec(),
+    )
+    .map_err(|_| {
+        Error::InsufficientData("fewer than 3 samples after the first stick plateau".into())
+    })?;
+    let opts_fixed_noise = AnalysisOptions {
+        noise_m: Some(full.noise_m),
+        ..analysis_opts
+    };
+    let measured_a = analyze(&window, &opts_fixed_noise);
+    if measured_a.sticks.len() < 2 {
+        return Err(Error::InsufficientData(format!(
+            "the trace has {} stick plateau(s) after its start: a fit needs the motion to stick at least twice",
+            measured_a.sticks.len()
+        )));
+    }
+    let floors = Floors {
+        // The sampled, quantized controller moves stick positions by a
+        // quantum or two and times by a controller period from one run to
+        // the next: below that a misfit means nothing.
+        x_m: (2.0 * q).max(full.noise_m).max(1e-6),
+        t_s: full
+            .log_interval_s
+            .max(exp.controller.implementation.period_s()),
+        f_n: 2.0 * exp.quantization.force_n.max(1e-4)
+            + 0.002
+                * measured_a
+                    .plus
+                    .mean_breakaway_n
+                    .abs()
+                    .max(measured_a.minus.mean_breakaway_n.abs()),
+    };
+    let make_ctx = |horizon_s: f64| -> Context {
+        let len = window
+            .t_s()
+            .iter()
+            .take_while(|&&t| t <= horizon_s)
+            .count()
+            .max(3);
+        let sub = Trace::new(
+            window.t_s()[..len].to_vec(),
+            window.x_m()[..len].to_vec(),
+            window.u_n()[..len].to_vec(),
+        )
+        .expect("a prefix of a valid trace is valid");
+        let a = analyze(&sub, &opts_fixed_noise);
+        let split_s = 0.5 * sub.duration_s();
+        let transient = match start {
+            Start::Known { .. } => {
+                let end_t = a.sticks.get(1).map_or(sub.duration_s(), |s| s.start_s);
+                let n = sub.t_s().iter().take_while(|&&t| t <= end_t).count().max(2);
+                Some((n, sub.x_m()[..n].to_vec(), 5.0 * floors.x_m))
+            }
+            Start::Plateau { .. } => None,
+        };
+        Context {
+            exp,
+            log_t: sub.t_s().to_vec(),
+            start,
+            measured: features(&a, split_s, &floors),
+            split_s,
+            floors: Floors { ..floors },
+            analysis_opts: opts_fixed_noise,
+            transient,
+            alpha: options.alpha_mps,
+        }
+    };
+    // Coarse stage on the first stretch of the trace (enough cycles for the
+    // averages), refinement and uncertainty on all of it.
+    let full_s = window.duration_s();
+    let coarse_s = if full_s > 1.5 * COARSE_WINDOW_S {
+        measured_a
+            .period_s
+            .map_or(COARSE_WINDOW_S, |p| (6.0 * p).max(COARSE_WINDOW_S))
+            .min(full_s)
+    } else {
+        full_s
+    };
+    let coarse = make_ctx(coarse_s);
+    let ctx = make_ctx(full_s);
+
+    let families = options.family.families();
+    let starts = options.starts.max(1);
+    let jobs: Vec<(usize, Family, usize)> = families
+        .iter()
+        .enumerate()
+        .flat_map(|(fi, &f)| (0..starts).map(move |s| (fi, f, s)))
+        .collect();
+    // Budget: the refinement of each family gets a share as large as a start.
+    let per_run = (options.max_evaluations / (jobs.len() as u64 + families.len() as u64)).max(20);
+    let shared_evals = AtomicU64::new(0);
+    let shared_best = Mutex::new(f64::INFINITY);
+    let specs: Vec<Spec> = families
+        .iter()
+        .map(|&f| spec_for(f, &options.static_levels, &measured_a, options.b_max_nspm))
+        .collect();
+
+    let run_one = |ctx: &Context, spec: &Spec, z0: Vec<f64>, step: f64, budget: u64| -> RunResult {
+        let run = Run {
+            ctx,
+            spec,
+            evals: AtomicU64::new(0),
+            budget,
+            best: Mutex::new((f64::INFINITY, z0.clone())),
+            visited: Mutex::new(Vec::new()),
+            control,
+            shared_evals: &shared_evals,
+            shared_best: &shared_best,
+            iterations: AtomicU64::new(0),
+        };
+        run_nelder_mead(&run, z0, step, options.cost_tolerance, budget)
+    };
+
+    let results: Vec<(usize, RunResult)> = jobs
+        .par_iter()
+        .map(|&(fi, _f, s)| {
+            let spec = &specs[fi];
+            let z0: Vec<f64> = if s == 0 {
+                spec.params.iter().map(|p| p.z(p.guess)).collect()
+            } else {
+                let mut rng = ChaCha8Rng::seed_from_u64(
+                    options.seed
+                        ^ ((fi as u64) << 32)
+                        ^ (s as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+                );
+                spec.params
+                    .iter()
+                    .map(|_| rng.gen_range(-2.5..2.5))
+                    .collect()
+            };
+            (fi, run_one(&coarse, spec, z0, 1.0, per_run))
+        })
+        .collect();
+    if control.cancel.load(Ordering::Relaxed) {
+        return Err(Error::Cancelled);
+    }
+
+    // Per family: refine the best start with a fresh, smaller simplex
+    // (Nelder-Mead restarts escape a collapsed simplex).
+    let candidates: Vec<Candidate> = specs
+        .par_iter()
+        .enumerate()
+        .map(|(fi, spec)| {
+            let mine: Vec<&RunResult> = results
+                .iter()
+                .filter(|(i, _)| *i == fi)
+                .map(|(_, r)| r)
+                .collect();
+            let best = mine
+                .iter()
+                .min_by(|a, b| a.cost.total_cmp(&b.cost))
+                .expect("at least one start");
+            let mut evals: u64 = mine.iter().map(|r| r.evals).sum();
+            let mut iterations: u64 = mine.iter().map(|r| r.iterations).sum();
+            let mut converged = mine.iter().all(|r| r.converged);
+            let refined = run_one(&ctx, spec, best.z.clone(), 0.25, per_run);
+            evals += refined.evals;
+            iterations += refined.iterations;
+            converged &= refined.converged;
+            // The refinement starts at the coarse optimum and keeps its best point,
+            // so its result is never worse on the full trace.
+            let (cost, z) = (refined.cost, refined.z.clone());
+            let (hess_evals, cand) =
+                candidate(&ctx, spec, &z, cost, options.alpha_mps, &refined.visited);
+            let mut cand = cand;
+            cand.evaluations = evals + hess_evals;
+            cand.iterations = iterations;
+            cand.stop_reason = if converged {
+                StopReason::Converged
+            } else {
+                StopReason::MaxEvaluations
+            };
+            cand
+        })
+        .collect();
+    if control.cancel.load(Ordering::Relaxed) {
+        return Err(Error::Cancelled);
+    }
+    let mut candidates = candidates;
+    candidates.sort_by(|a, b| a.aic.total_cmp(&b.aic));
+    let best = candidates[0].clone();
+    if families.len() > 1 {
+        notes.push(format!(
+            "family chosen by AIC (chi2 + 2k): {}",
+            candidates
+                .iter()
+                .map(|c| format!("{} {:.1}", c.family.name(), c.aic))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    if measured_a.motion == crate::trace::Motion::LimitCycle && best.family == Family::Coulomb {
+        notes.push("the trace cycles, which Coulomb friction cannot sustain (§4.3): treat this fit with suspicion".into());
+    }
+    let evaluations = candidates.iter().map(|c| c.evaluations).sum();
+    let iterations = candidates.iter().map(|c| c.iterations).sum();
+    let stop_reason = if candidates
+        .iter()
+        .all(|c| c.stop_reason == StopReason::Converged)
+    {
+        StopReason::Converged
+    } else {
+        StopReason::MaxEvaluations
+    };
+    Ok(FitReport {
+        model: best.model,
+        family: best.family,
+        cost: best.cost,
+        evaluations,
+        iterations,
+        stop_reason,
+        parameters: best.parameters.clone(),
+        goodness: best.goodness,
+        candidates,
+        analysis: measured_a,
+        static_levels: options.static_levels,
+        notes,
+    })
+}
+
+/// Builds a candidate at `z`: model, goodness and uncertainties from a
+/// finite-difference Hessian of the chi-square in the unconstrained
+/// coordinates. Returns the evaluations it used.
+fn candidate(
+    ctx: &Context,
+    spec: &Spec,
+    z: &[f64],
+    cost: f64,
+    alpha: f64,
+    visited: &[(f64, Vec<f64>)],
+) -> (u64, Candidate) {
+    let vals = spec.values(z);
+    let model = spec
+        .model_from_values(&vals, alpha)
+        .expect("transform keeps parameters valid");
+    let r = ctx.residuals(&model);
+    let k = spec.params.len();
+    let used = r
+        .iter()
+        .zip(ctx.measured.iter().map(Some).chain(std::iter::repeat(None)))
+        .filter(|(_, m)| m.map_or(true, |m| m.is_some()))
+        .count();
+    let dof = used.saturating_sub(k).max(1);
+    let mut evals = 1u64;
+
+    // Goodness in physical units.
+    let mut sq = [0.0f64; 3];
+    let mut cnt = [0usize; 3];
+    for (i, m) in ctx.measured.iter().enumerate() {
+        if let Some(m) = m {
+            let slot = match kind_of(i) {
+                FeatureKind::Position => 0,
+                FeatureKind::Dwell => 1,
+                FeatureKind::Force => 2,
+                _ => continue,
+            };
+            sq[slot] += (r[i] * m.sigma).powi(2);
+            cnt[slot] += 1;
+        }
+    }
+    let rms = |i: usize| {
+        if cnt[i] > 0 {
+            (sq[i] / cnt[i] as f64).sqrt()
+        } else {
+            0.0
+        }
+    };
+    let goodness = Goodness {
+        chi2: cost,
+        dof,
+        reduced_chi2: cost / dof as f64,
+        rms_stick_position_m: rms(0),
+        rms_dwell_s: rms(1),
+        rms_breakaway_n: rms(2),
+    };
+
+    // Uncertainty. The sampled, quantized controller makes the cost rugged at
+    // small scales (a stick that lands one controller period later moves a
+    // feature by a step), so local curvature (a finite-difference Hessian)
+    // is noise. Instead: every point the refinement visited whose cost is
+    // within the 95 % threshold of the best (the Nelder-Mead simplex crawls
+    // along the valley of correlated parameters, e.g. kinetic level against
+    // viscous slope), widened by a profile check along each axis.
+    let threshold = cost + 3.84 * goodness.reduced_chi2.max(1.0);
+    let f = |zz: &[f64]| -> f64 {
+        let v = spec.values(zz);
+        spec.model_from_values(&v, alpha)
+            .map(|m| chi2(&ctx.residuals(&m)))
+            .unwrap_or(MAX_RESIDUAL * MAX_RESIDUAL)
+    };
+    let mut z_lo = z.to_vec();
+    let mut z_hi = z.to_vec();
+    for (c, zz) in visited {
+        if *c <= threshold {
+            for i in 0..k {
+                z_lo[i] = z_lo[i].min(zz[i]);
+                z_hi[i] = z_hi[i].max(zz[i]);
+            }
+        }
+    }
+    let profile: Vec<(f64, f64)> = (0..k)
+        .into_par_iter()
+        .map(|i| {
+            let edge = |dir: f64| -> f64 {
+                let mut d = 0.0;
+                let mut step = 0.05;
+                // Walk out until the cost exceeds the threshold or the
+                // transform saturates (|z| > 8: within 0.03 % of a bound).
+                while (z[i] + dir * (d + step)).abs() <= 8.0 {
+                    let mut zz = z.to_vec();
+                    zz[i] += dir * (d + step);
+                    if f(&zz) > threshold {
+                        break;
+                    }
+                    d += step;
+                    step *= 1.6;
+                }
+                z[i] + dir * d
+            };
+            (edge(-1.0), edge(1.0))
+        })
+        .collect();
+    evals += (k * 16) as u64;
+    let var_z: Vec<(f64, f64)> = (0..k)
+        .map(|i| (z_lo[i].min(profile[i].0), z_hi[i].max(profile[i].1)))
+        .collect();
+    let mut parameters = Vec::with_capacity(k);
+    for (i, p) in spec.params.iter().enumerate() {
+        let (lo_z, hi_z) = var_z[i];
+        let (a, b) = (
+            spec.reported(p, p.value(lo_z), &model),
+            spec.reported(p, p.value(hi_z), &model),
+        );
+        let (lower, upper) = if a <= b { (a, b) } else { (b, a) };
+        let (blo, bhi) = {
+            let (x, y) = (
+                spec.reported(p, p.lo, &model),
+                spec.reported(p, p.hi, &model),
+            );
+            if x <= y {
+                (x, y)
+            } else {
+                (y, x)
+            }
+        };
+        let span = (upper - lower) / (bhi - blo).max(1e-300);
+        let mut identifiable = span < 0.5 && lo_z > -7.9 && hi_z < 7.9;
+        let mut note = (!identifiable)
+            .then(|| "the trace does not pin this parameter down (flat cost along it)".to_string());
+        if let Kind::V0(d) = p.kind {
+            // v0 shapes a drop that barely exists.
+            let drop = vals
+                .iter()
+                .zip(&spec.params)
+                .find(|(_, q)| q.kind == Kind::DropFrac(d))
+                .map_or(0.0, |(v, _)| *v);
+            if drop < 0.02 {
+                identifiable = false;
+                note = Some(format!(
+                    "the drop is {:.1} % of the static level: its velocity scale cannot be seen",
+                    drop * 100.0
+                ));
+            }
+        }
+        parameters.push(ParamEstimate {
+            name: p.name.to_string(),
+            value: spec.reported(p, vals[i], &model),
+            lower,
+            upper,
+            identifiable,
+            note,
+        });
+    }
+    let aic = cost + 2.0 * k as f64;
+    (
+        evals,
+        Candidate {
+            family: spec.family,
+            model,
+            cost,
+            aic,
+            parameters,
+            goodness,
+            evaluations: 0,
+            iterations: 0,
+            stop_reason: StopReason::Converged,
+        },
+    )
+}

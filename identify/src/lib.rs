@@ -26,6 +26,7 @@ pub mod plant;
 pub mod simulate;
 pub mod static_friction;
 pub mod stats;
+pub mod synthetic;
 pub mod trace;
 
 pub use error::{Error, Result};

@@ -1,1 +1,560 @@
-//! (in progress)
+//! Analysis of a measured PID limit-cycle trace (§4.4, SPEC §5.2).
+//!
+//! A trace is `t, x, u` at any logging rate (the dissertation logged at
+//! 8 Hz and 1000-2000 Hz), quantized and a little noisy. The analysis finds
+//! the stick plateaus, and from them what a control engineer reads off the
+//! plot: stick positions per side, the breakaway force per side (a second
+//! estimate of Fs±), dwell times, the period, and whether the motion is a
+//! sustained limit cycle or converging, hence which slip classes remain.
+//!
+//! The same analysis runs on simulated traces inside the fit, sampled at the
+//! measured logging times, so that what logging does to the features (an
+//! 8 Hz log blurs stick starts by up to 125 ms) affects both sides alike.
+
+use crate::error::{Error, Result};
+use crate::friction::{Direction, Family};
+
+/// A measured trace, validated: at least 3 rows, finite values, time
+/// strictly increasing.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trace {
+    t_s: Vec<f64>,
+    x_m: Vec<f64>,
+    u_n: Vec<f64>,
+}
+
+impl Trace {
+    pub fn new(t_s: Vec<f64>, x_m: Vec<f64>, u_n: Vec<f64>) -> Result<Self> {
+        if t_s.len() != x_m.len() || t_s.len() != u_n.len() {
+            return Err(Error::InsufficientData(format!(
+                "columns of unequal length: t {}, x {}, u {}",
+                t_s.len(),
+                x_m.len(),
+                u_n.len()
+            )));
+        }
+        if t_s.len() < 3 {
+            return Err(Error::InsufficientData(format!(
+                "a trace needs at least 3 rows, got {}",
+                t_s.len()
+            )));
+        }
+        for (row, ((&t, &x), &u)) in t_s.iter().zip(&x_m).zip(&u_n).enumerate() {
+            for (field, v) in [("t", t), ("x", x), ("u", u)] {
+                if !v.is_finite() {
+                    return Err(Error::InvalidRow {
+                        row,
+                        field,
+                        message: format!("expected a finite number, got {v}"),
+                    });
+                }
+            }
+            if row > 0 && t <= t_s[row - 1] {
+                return Err(Error::InvalidRow {
+                    row,
+                    field: "t",
+                    message: format!("time must increase strictly: {t} after {}", t_s[row - 1]),
+                });
+            }
+        }
+        Ok(Trace { t_s, x_m, u_n })
+    }
+
+    pub fn t_s(&self) -> &[f64] {
+        &self.t_s
+    }
+    pub fn x_m(&self) -> &[f64] {
+        &self.x_m
+    }
+    pub fn u_n(&self) -> &[f64] {
+        &self.u_n
+    }
+    pub fn len(&self) -> usize {
+        self.t_s.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.t_s.is_empty()
+    }
+    pub fn duration_s(&self) -> f64 {
+        self.t_s[self.t_s.len() - 1] - self.t_s[0]
+    }
+}
+
+/// Which side of the reference a stick is on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    /// x > 0: breakaway is towards negative x, under a force near Fs-.
+    Plus,
+    /// x < 0: breakaway towards positive x, under a force near Fs+.
+    Minus,
+    /// At the reference, within the rest tolerance.
+    Zero,
+}
+
+/// One stick plateau.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stick {
+    /// First and last logged sample at rest.
+    pub start_index: usize,
+    pub end_index: usize,
+    /// Estimated start and end of the stick (midpoints to the neighbouring
+    /// moving samples; the trace's ends where the plateau touches them).
+    pub start_s: f64,
+    pub end_s: f64,
+    pub dwell_s: f64,
+    pub x_m: f64,
+    pub side: Side,
+    /// Direction of the motion that ended in this stick, if seen.
+    pub entered_from: Option<Direction>,
+    /// Applied force at the first sample at rest.
+    pub u_start_n: f64,
+    /// Applied force at breakaway, extrapolated along the plateau's force
+    /// ramp to the estimated breakaway time; `None` if the trace ends stuck.
+    pub breakaway_force_n: Option<f64>,
+}
+
+/// Statistics over the sticks of one side.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SideStats {
+    pub count: usize,
+    pub mean_x_m: f64,
+    pub std_x_m: f64,
+    /// Over sticks with both ends inside the trace.
+    pub dwell_count: usize,
+    pub mean_dwell_s: f64,
+    pub std_dwell_s: f64,
+    pub breakaway_count: usize,
+    pub mean_breakaway_n: f64,
+    pub std_breakaway_n: f64,
+}
+
+/// A slip between two sticks, with the times (from breakaway) at which the
+/// position crosses fixed fractions of the jump: the slip's shape.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Slip {
+    pub from_side: Side,
+    pub start_s: f64,
+    pub duration_s: f64,
+    pub jump_m: f64,
+    pub fraction_times_s: [f64; 3],
+}
+
+/// The fractions of the jump whose crossing times describe a slip's shape.
+pub const SLIP_FRACTIONS: [f64; 3] = [0.1, 0.5, 0.9];
+
+/// The character of the motion.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Motion {
+    /// Sticks on alternate sides with steady amplitude and dwell.
+    LimitCycle,
+    /// Jumps across the origin shrink (Coulomb-like, §4.2).
+    Converging,
+    /// Comes to rest and stays (PD, or a PID trace that ends stuck).
+    Settled,
+    /// Too few sticks to tell.
+    Undetermined,
+}
+
+impl Motion {
+    pub fn name(self) -> &'static str {
+        match self {
+            Motion::LimitCycle => "limit_cycle",
+            Motion::Converging => "converging",
+            Motion::Settled => "settled",
+            Motion::Undetermined => "undetermined",
+        }
+    }
+}
+
+/// The result of [`analyze`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct TraceAnalysis {
+    pub rows: usize,
+    pub duration_s: f64,
+    /// Median logging interval.
+    pub log_interval_s: f64,
+    /// Robust estimate of the position noise (m, one sigma).
+    pub noise_m: f64,
+    /// Largest change between samples still counted as at rest.
+    pub rest_tolerance_m: f64,
+    pub sticks: Vec<Stick>,
+    pub slips: Vec<Slip>,
+    /// Sticks at x > 0 (their breakaways estimate Fs-).
+    pub plus: SideStats,
+    /// Sticks at x < 0 (their breakaways estimate Fs+).
+    pub minus: SideStats,
+    /// Mean time between successive stick starts on the same side.
+    pub period_s: Option<f64>,
+    /// Peak-to-peak of stick positions over the last cycles.
+    pub amplitude_pp_m: Option<f64>,
+    pub motion: Motion,
+    /// Slip families the motion allows (§4.3: a sustained cycle needs class U).
+    pub possible_families: Vec<Family>,
+    pub notes: Vec<String>,
+}
+
+impl TraceAnalysis {
+    /// Breakaway estimate of Fs+ (from sticks at x < 0).
+    pub fn fs_plus_breakaway_n(&self) -> Option<f64> {
+        (self.minus.breakaway_count > 0).then_some(self.minus.mean_breakaway_n)
+    }
+    /// Breakaway estimate of Fs- (from sticks at x > 0).
+    pub fn fs_minus_breakaway_n(&self) -> Option<f64> {
+        (self.plus.breakaway_count > 0).then_some(self.plus.mean_breakaway_n)
+    }
+    pub fn side(&self, side: Side) -> &SideStats {
+        match side {
+            Side::Plus => &self.plus,
+            _ => &self.minus,
+        }
+    }
+}
+
+/// Options of the analysis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AnalysisOptions {
+    /// Position resolution of the log (m); 0 if unknown.
+    pub position_quantum_m: f64,
+    /// Minimum samples at rest that make a stick.
+    pub min_stick_samples: usize,
+    /// A known noise level (m); `None` estimates it from the data.
+    pub noise_m: Option<f64>,
+}
+
+impl AnalysisOptions {
+    pub fn for_quantum(position_quantum_m: f64) -> Self {
+        AnalysisOptions {
+            position_quantum_m,
+            min_stick_samples: 3,
+            noise_m: None,
+        }
+    }
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mid = v.len() / 2;
+    let (_, m, _) = v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+    *m
+}
+
+fn mean_std(v: impl Iterator<Item = f64> + Clone) -> (usize, f64, f64) {
+    let n = v.clone().count();
+    if n == 0 {
+        return (0, 0.0, 0.0);
+    }
+    let mean = v.clone().sum::<f64>() / n as f64;
+    let var = if n > 1 {
+        v.map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64
+    } else {
+        0.0
+    };
+    (n, mean, var.sqrt())
+}
+
+/// Analyzes a trace. `options.position_quantum_m` is the rig's position
+/// resolution (the rest tolerance is never below it).
+pub fn analyze(trace: &Trace, options: &AnalysisOptions) -> TraceAnalysis {
+    let (t, x, u) = (&trace.t_s, &trace.x_m, &trace.u_n);
+    let n = t.len();
+    let mut dts: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+    let log_interval_s = median(&mut dts);
+
+    // Noise: at rest, successive differences are pure noise + quantization;
+    // most of a stick-slip trace is at rest, so their median is a robust
+    // scale. For white noise of sigma s, |dx| has median 0.954 s.
+    let q = options.position_quantum_m;
+    let noise_m = options.noise_m.unwrap_or_else(|| {
+        let mut d: Vec<f64> = x.windows(2).map(|w| (w[1] - w[0]).abs()).collect();
+        let from_median = median(&mut d) / 0.954;
+        if q > 0.0 {
+            // Quantized noise below a quantum makes most differences exactly
+            // 0: the median says nothing. The rms of the small differences
+            // (at rest: noise flipping between levels) does.
+            let small: Vec<f64> = d.iter().copied().filter(|&v| v <= 3.0 * q).collect();
+            let rms = (small.iter().map(|v| v * v).sum::<f64>() / small.len().max(1) as f64).sqrt();
+            from_median.max(rms / std::f64::consts::SQRT_2)
+        } else {
+            from_median
+        }
+    });
+    // At rest, successive samples differ by noise and at most one quantum;
+    // 4.5 sigma of a difference (sqrt 2 sigma) keeps false motion rare.
+    let rest_tol = (1.01 * q)
+        .max(4.5 * std::f64::consts::SQRT_2 * noise_m)
+        .max(1e-12);
+
+    // Plateaus: maximal runs whose spread stays within the tolerance.
+    let mut sticks = Vec::new();
+    let mut i = 0;
+    while i < n {
+        let (mut lo, mut hi) = (x[i], x[i]);
+        let mut j = i + 1;
+        while j < n {
+            let (l2, h2) = (lo.min(x[j]), hi.max(x[j]));
+            if h2 - l2 > rest_tol {
+                break;
+            }
+            lo = l2;
+            hi = h2;
+            j += 1;
+        }
+        let end = j - 1;
+        if end + 1 - i >= options.min_stick_samples.max(2) {
+            // A slow passage (the start or end of a slip, where the mass moves
+            // less than the tolerance for a few samples) goes in and out in
+            // the same direction; a stick that ends one motion and starts the
+            // next usually reverses. A pass-through plateau counts as a stick
+            // only if it lasts, which slow slipping cannot.
+            let level = 0.5 * (lo + hi);
+            let dir_in = (i > 0).then(|| (level - x[i - 1]).signum());
+            let dir_out = (end + 1 < n).then(|| (x[end + 1] - level).signum());
+            let pass_through = matches!((dir_in, dir_out), (Some(a), Some(b)) if a == b);
+            let min_pass_s = (0.2f64).max(3.0 * log_interval_s);
+            // A noise spike splits a stick in two: rejoin pieces at one level.
+            let rejoin = sticks
+                .last()
+                .filter(|s: &&Stick| s.end_index + 3 >= i && (s.x_m - level).abs() <= rest_tol)
+                .map(|s| s.start_index);
+            if let Some(first) = rejoin {
+                sticks.pop();
+                sticks.push(make_stick(t, x, u, first, end, rest_tol));
+            } else if !pass_through || t[end] - t[i] >= min_pass_s {
+                sticks.push(make_stick(t, x, u, i, end, rest_tol));
+            }
+            i = end + 1;
+        } else {
+            i += 1;
+        }
+    }
+
+    // Slips between consecutive sticks.
+    let mut slips = Vec::new();
+    for w in sticks.windows(2) {
+        let (a, b) = (&w[0], &w[1]);
+        let jump = b.x_m - a.x_m;
+        if jump.abs() <= rest_tol {
+            continue;
+        }
+        let start = a.end_s;
+        let mut ft = [0.0; 3];
+        for (k, f) in SLIP_FRACTIONS.iter().enumerate() {
+            let target = a.x_m + f * jump;
+            ft[k] = crossing_time(t, x, a.end_index, b.start_index, target, jump > 0.0)
+                .map_or(0.0, |tc| tc - start);
+        }
+        slips.push(Slip {
+            from_side: a.side,
+            start_s: start,
+            duration_s: b.start_s - start,
+            jump_m: jump,
+            fraction_times_s: ft,
+        });
+    }
+
+    let side_stats = |side: Side| {
+        let s = sticks.iter().filter(|s| s.side == side);
+        let (count, mean_x_m, std_x_m) = mean_std(s.clone().map(|s| s.x_m));
+        let closed = s
+            .clone()
+            .filter(|s| s.start_index > 0 && s.breakaway_force_n.is_some());
+        let (dwell_count, mean_dwell_s, std_dwell_s) = mean_std(closed.map(|s| s.dwell_s));
+        let (breakaway_count, mean_breakaway_n, std_breakaway_n) =
+            mean_std(s.filter_map(|s| s.breakaway_force_n));
+        SideStats {
+            count,
+            mean_x_m,
+            std_x_m,
+            dwell_count,
+            mean_dwell_s,
+            std_dwell_s,
+            breakaway_count,
+            mean_breakaway_n,
+            std_breakaway_n,
+        }
+    };
+    let plus = side_stats(Side::Plus);
+    let minus = side_stats(Side::Minus);
+
+    let mut notes = Vec::new();
+    let period_s = {
+        let mut periods = Vec::new();
+        for side in [Side::Plus, Side::Minus] {
+            let starts: Vec<f64> = sticks
+                .iter()
+                .filter(|s| s.side == side && s.start_index > 0)
+                .map(|s| s.start_s)
+                .collect();
+            periods.extend(starts.windows(2).map(|w| w[1] - w[0]));
+        }
+        (!periods.is_empty()).then(|| periods.iter().sum::<f64>() / periods.len() as f64)
+    };
+
+    let (motion, amplitude_pp_m) = classify(&sticks, rest_tol, &mut notes);
+    let possible_families = match motion {
+        Motion::LimitCycle => vec![Family::Stiction, Family::Exponential],
+        Motion::Converging => {
+            notes.push(
+                "converging jumps are what Coulomb friction gives under PID (§4.2); a class-U model still approaching a smaller cycle is not excluded"
+                    .into(),
+            );
+            vec![Family::Coulomb, Family::Stiction, Family::Exponential]
+        }
+        Motion::Settled | Motion::Undetermined => {
+            vec![Family::Coulomb, Family::Stiction, Family::Exponential]
+        }
+    };
+    if motion == Motion::LimitCycle {
+        notes.push("a sustained limit cycle under PID needs a slipping force in class U (eq. 4.10): not Coulomb".into());
+    }
+    if log_interval_s > 0.05 {
+        notes.push(format!(
+            "logged at {:.1} Hz: stick times and breakaway forces are interpolated between samples",
+            1.0 / log_interval_s
+        ));
+    }
+    TraceAnalysis {
+        rows: n,
+        duration_s: trace.duration_s(),
+        log_interval_s,
+        noise_m,
+        rest_tolerance_m: rest_tol,
+        sticks,
+        slips,
+        plus,
+        minus,
+        period_s,
+        amplitude_pp_m,
+        motion,
+        possible_families,
+        notes,
+    }
+}
+
+fn make_stick(t: &[f64], x: &[f64], u: &[f64], i: usize, end: usize, tol: f64) -> Stick {
+    let n = t.len();
+    let mut xs: Vec<f64> = x[i..=end].to_vec();
+    let xm = median(&mut xs);
+    let start_s = if i > 0 { 0.5 * (t[i - 1] + t[i]) } else { t[0] };
+    let end_s = if end + 1 < n {
+        0.5 * (t[end] + t[end + 1])
+    } else {
+        t[end]
+    };
+    let side = if xm > tol {
+        Side::Plus
+    } else if xm < -tol {
+        Side::Minus
+    } else {
+        Side::Zero
+    };
+    let entered_from = (i > 0).then(|| {
+        if x[i] > x[i - 1] {
+            Direction::Positive
+        } else {
+            Direction::Negative
+        }
+    });
+    let breakaway_force_n = (end + 1 < n).then(|| {
+        // The force ramps while stuck (integral action): extrapolate the
+        // ramp of the plateau's last part to the estimated breakaway time.
+        let k0 = end.saturating_sub(8).max(i);
+        if end > k0 {
+            let (mut st, mut su, mut stt, mut stu) = (0.0, 0.0, 0.0, 0.0);
+            let m = (end - k0 + 1) as f64;
+            for k in k0..=end {
+                let tk = t[k] - t[end];
+                st += tk;
+                su += u[k];
+                stt += tk * tk;
+                stu += tk * u[k];
+            }
+            let den = m * stt - st * st;
+            if den > 0.0 {
+                let slope = (m * stu - st * su) / den;
+                let icpt = (su - slope * st) / m;
+                return icpt + slope * (end_s - t[end]);
+            }
+        }
+        u[end]
+    });
+    Stick {
+        start_index: i,
+        end_index: end,
+        start_s,
+        end_s,
+        dwell_s: end_s - start_s,
+        x_m: xm,
+        side,
+        entered_from,
+        u_start_n: u[i],
+        breakaway_force_n,
+    }
+}
+
+/// Time at which x crosses `target` between samples `a` and `b`, by linear
+/// interpolation (x is monotone during a slip, up to noise).
+fn crossing_time(
+    t: &[f64],
+    x: &[f64],
+    a: usize,
+    b: usize,
+    target: f64,
+    rising: bool,
+) -> Option<f64> {
+    for k in a..b.min(t.len() - 1) {
+        let (x0, x1) = (x[k], x[k + 1]);
+        let crossed = if rising {
+            x0 < target && x1 >= target
+        } else {
+            x0 > target && x1 <= target
+        };
+        if crossed {
+            let f = (target - x0) / (x1 - x0);
+            return Some(t[k] + f * (t[k + 1] - t[k]));
+        }
+    }
+    None
+}
+
+fn classify(sticks: &[Stick], tol: f64, notes: &mut Vec<String>) -> (Motion, Option<f64>) {
+    if sticks.is_empty() {
+        notes.push("no stick plateau found".into());
+        return (Motion::Undetermined, None);
+    }
+    let last = sticks[sticks.len() - 1];
+    let alternating: Vec<&Stick> = sticks.iter().filter(|s| s.side != Side::Zero).collect();
+    if alternating.len() < 4 {
+        if last.breakaway_force_n.is_none() && last.end_index + 1 - last.start_index >= 3 {
+            return (Motion::Settled, None);
+        }
+        notes.push(format!(
+            "{} sticks off the reference: too few to tell a cycle",
+            alternating.len()
+        ));
+        return (Motion::Undetermined, None);
+    }
+    // Compare the amplitude of the last cycle with that of earlier ones.
+    let amp = |w: &[&Stick]| {
+        w.iter().map(|s| s.x_m).fold(f64::NEG_INFINITY, f64::max)
+            - w.iter().map(|s| s.x_m).fold(f64::INFINITY, f64::min)
+    };
+    let k = alternating.len();
+    let recent = amp(&alternating[k - 2..]);
+    let earlier = amp(&alternating[k.saturating_sub(4)..k - 2]);
+    let first = amp(&alternating[..2]);
+    let amplitude = Some(recent);
+    // Steady: the last two half-cycles match the two before within a few
+    // rest tolerances and 15 %.
+    let steady = (recent - earlier).abs() <= (0.15 * earlier).max(4.0 * tol);
+    if steady && recent > 2.0 * tol {
+        (Motion::LimitCycle, amplitude)
+    } else if recent < earlier || recent < first {
+        (Motion::Converging, amplitude)
+    } else {
+        notes.push("stick amplitude grows: the trace may start below its limit cycle".into());
+        (Motion::LimitCycle, amplitude)
+    }
+}
