@@ -276,7 +276,9 @@ pub struct RunResult {
     /// Final position (m), signed.
     pub final_error_m: f64,
     pub max_abs_force_n: f64,
-    /// Sticks with a positive dwell.
+    /// Sticks held by static friction (runs of controller updates at which
+    /// the applied force is within the static levels in the zero band),
+    /// including the final rest.
     pub sticks: usize,
 }
 
@@ -347,13 +349,15 @@ fn summarize(label: &str, x0: f64, traj: &Trajectory, band: f64, alpha: f64) -> 
         settling_time_s,
         final_error_m: final_x,
         max_abs_force_n: traj.u_n.iter().fold(0.0, |m, u| m.max(u.abs())),
+        // Held sticks: maximal runs of controller updates at which static
+        // friction holds the applied force. (Trajectory::sticks() also counts
+        // passes through a zero band of alpha > 0, where x is held while the
+        // velocity crosses it; under the compensator those are not sticks.)
         sticks: traj
-            .sticks()
+            .stuck
             .iter()
-            .filter(|(s, b)| match b {
-                Some(b) => b.t_s > s.t_s,
-                None => true,
-            })
+            .zip(std::iter::once(&false).chain(traj.stuck.iter()))
+            .filter(|(now, before)| **now && !**before)
             .count(),
     }
 }

@@ -103,6 +103,10 @@ fn tables_5_2_to_5_4_converge_to_the_origin() {
         // damping): the settle band of two quanta holds it.
         assert!(r.converged, "{r:?}");
         assert!(r.final_error_m.abs() <= 0.5 * 0.00025 + 1e-12, "{r:?}");
+        // §5.4: "the control force always exceeds the friction force when the
+        // velocity becomes zero, thus the mass continues moving": the only
+        // held stick is the final rest at the reference.
+        assert_eq!(r.sticks, 1, "{r:?}");
         // Chapter 5's simulations settle within a few seconds.
         assert!(r.settling_time_s.unwrap() < 5.0, "{r:?}");
     }
