@@ -1,0 +1,252 @@
+//! HTTP resources, one `router()` per resource, and what they share:
+//! the JSON extractor whose rejections are problem documents, CSV bodies,
+//! idempotent replays and timestamps.
+
+pub mod fits;
+pub mod models;
+pub mod ops;
+pub mod rigs;
+pub mod sticking_limits;
+pub mod traces;
+
+use axum::body::Bytes;
+use axum::extract::FromRequest;
+use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
+use axum::response::{IntoResponse, Response};
+use sha2::{Digest, Sha256};
+
+use crate::app::AppState;
+use crate::error::{ApiError, FieldError};
+use crate::store::IdempotencyReservation;
+
+/// `axum::Json` with problem-document rejections.
+#[derive(Debug, FromRequest)]
+#[from_request(via(axum::Json), rejection(ApiError))]
+pub struct ApiJson<T>(pub T);
+
+/// RFC 3339 (UTC, milliseconds) from ms since the epoch.
+pub fn rfc3339(ms: i64) -> String {
+    chrono::DateTime::<chrono::Utc>::from_timestamp_millis(ms)
+        .map(|t| t.to_rfc3339_opts(chrono::SecondsFormat::Millis, true))
+        .unwrap_or_default()
+}
+
+/// A response we may have to replay byte for byte.
+pub struct Stored {
+    pub status: StatusCode,
+    pub body: serde_json::Value,
+    pub location: Option<String>,
+}
+
+impl IntoResponse for Stored {
+    fn into_response(self) -> Response {
+        let is_problem = self.status.is_client_error() || self.status.is_server_error();
+        let mut resp = (self.status, self.body.to_string()).into_response();
+        resp.headers_mut().insert(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static(if is_problem {
+                crate::error::PROBLEM_JSON
+            } else {
+                "application/json"
+            }),
+        );
+        if let Some(loc) = self.location.and_then(|l| HeaderValue::from_str(&l).ok()) {
+            resp.headers_mut().insert(header::LOCATION, loc);
+        }
+        resp
+    }
+}
+
+impl From<ApiError> for Stored {
+    fn from(e: ApiError) -> Self {
+        Stored {
+            status: e.status,
+            body: serde_json::to_value(e.problem()).unwrap_or_default(),
+            location: None,
+        }
+    }
+}
+
+pub const IDEMPOTENCY_KEY: &str = "idempotency-key";
+
+/// Runs `f` at most once per (lab, route, `Idempotency-Key`): a retry with
+/// the same key and the same request gets the first response (status, body
+/// and `Location`) again; the same key with a different request is a 422;
+/// a retry while the first is still in flight is a 409. Without the header,
+/// `f` just runs. Server errors are not remembered, so a retry runs again.
+pub async fn idempotent<F, Fut>(
+    state: &AppState,
+    lab_id: &str,
+    route: &str,
+    headers: &HeaderMap,
+    request_parts: &[&[u8]],
+    f: F,
+) -> Result<Response, ApiError>
+where
+    F: FnOnce() -> Fut,
+    Fut: std::future::Future<Output = Result<Stored, ApiError>>,
+{
+    let Some(key) = headers.get(IDEMPOTENCY_KEY) else {
+        return Ok(match f().await {
+            Ok(s) => s.into_response(),
+            Err(e) => e.into_response(),
+        });
+    };
+    let key = key
+        .to_str()
+        .ok()
+        .map(str::trim)
+        .filter(|k| !k.is_empty() && k.len() <= 255)
+        .ok_or_else(|| {
+            ApiError::bad_request("Idempotency-Key must be 1-255 visible ASCII characters")
+        })?
+        .to_string();
+    let mut h = Sha256::new();
+    for p in request_parts {
+        h.update((p.len() as u64).to_le_bytes());
+        h.update(p);
+    }
+    let hash = hex::encode(h.finalize());
+    match state
+        .store
+        .reserve_idempotency_key(lab_id, route, &key, &hash)
+        .await?
+    {
+        IdempotencyReservation::Existing(rec) => {
+            if rec.request_hash != hash {
+                return Err(ApiError::validation(
+                    "this Idempotency-Key was already used with a different request; use a new key",
+                ));
+            }
+            let (Some(status), Some(body)) = (rec.status_code, rec.response_body) else {
+                return Err(ApiError::conflict(
+                    "a request with this Idempotency-Key is still in progress; retry shortly",
+                ));
+            };
+            let status = StatusCode::from_u16(status as u16).unwrap_or(StatusCode::OK);
+            let body = serde_json::from_str(&body).unwrap_or(serde_json::Value::Null);
+            let mut resp = Stored {
+                status,
+                body,
+                location: rec.location,
+            }
+            .into_response();
+            resp.headers_mut()
+                .insert("idempotent-replayed", HeaderValue::from_static("true"));
+            Ok(resp)
+        }
+        IdempotencyReservation::Reserved => {
+            let stored = match f().await {
+                Ok(s) => s,
+                Err(e) => Stored::from(e),
+            };
+            if stored.status.is_server_error() {
+                state
+                    .store
+                    .release_idempotency_key(lab_id, route, &key)
+                    .await?;
+            } else {
+                state
+                    .store
+                    .complete_idempotency_key(
+                        lab_id,
+                        route,
+                        &key,
+                        stored.status.as_u16() as i64,
+                        &stored.body.to_string(),
+                        stored.location.as_deref(),
+                    )
+                    .await?;
+            }
+            Ok(stored.into_response())
+        }
+    }
+}
+
+/// Checks that the request is `text/csv` (415 otherwise).
+pub fn require_csv(headers: &HeaderMap) -> Result<String, ApiError> {
+    let ct = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("")
+        .to_string();
+    let essence = ct
+        .split(';')
+        .next()
+        .unwrap_or("")
+        .trim()
+        .to_ascii_lowercase();
+    if essence == "text/csv" {
+        Ok(ct)
+    } else if ct.is_empty() {
+        Err(ApiError::unsupported_media_type(
+            "expected `Content-Type: text/csv`; none was given",
+        ))
+    } else {
+        Err(ApiError::unsupported_media_type(format!(
+            "expected `Content-Type: text/csv`, got `{ct}`"
+        )))
+    }
+}
+
+/// Counts the data rows of a CSV text cheaply (non-blank lines after the
+/// header), so that an oversized upload is refused before parsing.
+pub fn count_data_rows(body: &[u8]) -> usize {
+    let mut lines = 0usize;
+    let mut blank = true;
+    for &b in body {
+        if b == b'\n' {
+            if !blank {
+                lines += 1;
+            }
+            blank = true;
+        } else if !b.is_ascii_whitespace() {
+            blank = false;
+        }
+    }
+    if !blank {
+        lines += 1;
+    }
+    lines.saturating_sub(1)
+}
+
+/// 413 when an upload has more rows than allowed.
+pub fn check_rows(body: &Bytes, max_rows: usize) -> Result<usize, ApiError> {
+    let rows = count_data_rows(body);
+    if rows > max_rows {
+        return Err(ApiError::too_large(format!(
+            "the upload has {rows} data rows; at most {max_rows} are accepted (STICKSLIP_MAX_ROWS)"
+        )));
+    }
+    Ok(rows)
+}
+
+pub fn wire_field_error(e: &crate::wire::WireError) -> FieldError {
+    FieldError {
+        line: e.line(),
+        column: e.column().map(str::to_string),
+        message: e.message().to_string(),
+    }
+}
+
+/// 404 unless the rig exists and belongs to the lab.
+pub async fn lab_rig(
+    state: &AppState,
+    lab_id: &str,
+    rig_id: &str,
+) -> Result<crate::store::Rig, ApiError> {
+    state
+        .store
+        .get_rig(lab_id, rig_id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("rig"))
+}
+
+/// Runs CPU work (parsing, analysis) off the async runtime.
+pub async fn blocking<T: Send + 'static>(
+    f: impl FnOnce() -> T + Send + 'static,
+) -> Result<T, ApiError> {
+    tokio::task::spawn_blocking(f)
+        .await
+        .map_err(ApiError::internal)
+}

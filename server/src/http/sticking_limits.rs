@@ -1,0 +1,189 @@
+//! `POST /v1/rigs/{id}/sticking-limits`: a PD sticking-limit table (SPEC §6
+//! CSV `kp,x_low,x_high`), answered with the static-friction estimate of
+//! SPEC §5.1, computed at once.
+
+use axum::body::Bytes;
+use axum::extract::{Path, State};
+use axum::http::{HeaderMap, StatusCode};
+use axum::response::Response;
+use axum::Router;
+use serde::Serialize;
+use utoipa::ToSchema;
+
+use super::{
+    blocking, check_rows, idempotent, lab_rig, require_csv, rfc3339, wire_field_error, Stored,
+};
+use crate::app::AppState;
+use crate::auth::AuthLab;
+use crate::error::{ApiError, Problem};
+use crate::store::{new_id, now_ms, DatasetKind, NewDataset};
+
+pub fn router() -> Router<AppState> {
+    Router::new()
+        .route("/v1/rigs/{id}/sticking-limits", axum::routing::post(upload))
+        .route(
+            "/v1/rigs/{id}/sticking-limits/{dataset_id}",
+            axum::routing::get(get_one),
+        )
+}
+
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct StickingLimitsUploaded {
+    /// Dataset id: pass it as `sticking_limits_id` to `POST /v1/fits`.
+    pub id: String,
+    pub rig_id: String,
+    pub kind: String,
+    pub rows: usize,
+    /// SPEC §6 static-friction estimate: `rows`, `fs_plus`, `fs_minus` (each
+    /// with `mean_n`, `std_n`, `stderr_n`, `min_n`, `max_n`, `level_n`,
+    /// `bound_n`, `bound_method`, `outliers`, `trend`).
+    #[schema(value_type = Object)]
+    pub estimate: serde_json::Value,
+    pub created_at: String,
+}
+
+/// Parses and estimates; the error is a 422 problem naming the line and column.
+pub fn derive_estimate(text: &str) -> Result<(usize, serde_json::Value), ApiError> {
+    let rows = crate::wire::parse_sticking_limits_csv(text)
+        .map_err(|e| ApiError::invalid_upload(e.to_string(), vec![wire_field_error(&e)]))?;
+    let est = identify::static_friction::estimate(
+        &rows,
+        &identify::static_friction::EstimateOptions::default(),
+    )
+    .map_err(|e| ApiError::invalid_upload(e.to_string(), Vec::new()))?;
+    Ok((rows.len(), crate::wire::static_friction_to_json(&est)))
+}
+
+#[utoipa::path(
+    post, path = "/v1/rigs/{id}/sticking-limits", tag = "uploads",
+    params(
+        ("id" = String, Path, description = "Rig id"),
+        ("Idempotency-Key" = Option<String>, Header, description = "A retry with the same key and body returns the first response; no second dataset is stored."),
+    ),
+    request_body(content = String, content_type = "text/csv",
+        description = "SPEC §6 sticking limits: header `kp,x_low,x_high` (N/m, m, m), one row per trial, `x_low < 0 < x_high`; columns in any order.",
+        example = "kp,x_low,x_high\n8,-0.221,0.178\n10,-0.171,0.145\n"),
+    responses(
+        (status = 201, description = "Stored; the estimate computed at once", body = StickingLimitsUploaded, headers(("Location" = String, description = "/v1/rigs/{rig}/sticking-limits/{id}"))),
+        (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "No such rig in this lab", body = Problem, content_type = "application/problem+json"),
+        (status = 413, description = "Body or row count over the limit", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "Not text/csv", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid table: `errors` names the line and column. The upload is kept.", body = Problem, content_type = "application/problem+json"),
+    ),
+    security(("bearer" = []))
+)]
+pub async fn upload(
+    State(state): State<AppState>,
+    auth: AuthLab,
+    Path(rig_id): Path<String>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Result<Response, ApiError> {
+    let rig = lab_rig(&state, &auth.lab_id, &rig_id).await?;
+    let content_type = require_csv(&headers)?;
+    check_rows(&body, state.config.max_rows)?;
+    let route = format!("POST /v1/rigs/{}/sticking-limits", rig.id);
+    let st = state.clone();
+    let lab = auth.lab_id.clone();
+    let hashed = body.clone();
+    idempotent(
+        &state,
+        &auth.lab_id,
+        &route,
+        &headers,
+        &[&hashed],
+        || async move {
+            let id = new_id();
+            let created_at_ms = now_ms();
+            // The raw body first, verbatim: nothing a rig sends is lost.
+            st.store
+                .insert_dataset(&NewDataset {
+                    id: id.clone(),
+                    lab_id: lab,
+                    rig_id: rig.id.clone(),
+                    kind: DatasetKind::StickingLimits,
+                    content_type,
+                    raw_body: body.to_vec(),
+                    metadata_raw: None,
+                    experiment: None,
+                    created_at_ms,
+                })
+                .await?;
+            let derived = blocking(move || match std::str::from_utf8(&body) {
+                Ok(text) => derive_estimate(text),
+                Err(e) => Err(ApiError::invalid_upload(
+                    format!("the body is not UTF-8 text: {e}"),
+                    Vec::new(),
+                )),
+            })
+            .await?;
+            match derived {
+                Ok((rows, estimate)) => {
+                    st.store
+                        .set_dataset_result(&id, Some(&estimate.to_string()), None)
+                        .await?;
+                    let view = StickingLimitsUploaded {
+                        id: id.clone(),
+                        rig_id: rig.id.clone(),
+                        kind: "sticking_limits".into(),
+                        rows,
+                        estimate,
+                        created_at: rfc3339(created_at_ms),
+                    };
+                    Ok(Stored {
+                        status: StatusCode::CREATED,
+                        body: serde_json::to_value(view).unwrap_or_default(),
+                        location: Some(format!("/v1/rigs/{}/sticking-limits/{id}", rig.id)),
+                    })
+                }
+                Err(e) => {
+                    let problem = serde_json::to_string(&e.problem()).unwrap_or_default();
+                    st.store
+                        .set_dataset_result(&id, None, Some(&problem))
+                        .await?;
+                    Err(e)
+                }
+            }
+        },
+    )
+    .await
+}
+
+#[utoipa::path(
+    get, path = "/v1/rigs/{id}/sticking-limits/{dataset_id}", tag = "uploads",
+    params(("id" = String, Path, description = "Rig id"), ("dataset_id" = String, Path, description = "Dataset id")),
+    responses(
+        (status = 200, description = "The stored estimate (as at upload)", body = StickingLimitsUploaded),
+        (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "No such dataset for this rig in this lab", body = Problem, content_type = "application/problem+json"),
+    ),
+    security(("bearer" = []))
+)]
+pub async fn get_one(
+    State(state): State<AppState>,
+    auth: AuthLab,
+    Path((rig_id, dataset_id)): Path<(String, String)>,
+) -> Result<axum::Json<StickingLimitsUploaded>, ApiError> {
+    let d = state
+        .store
+        .get_dataset(&auth.lab_id, &dataset_id)
+        .await?
+        .filter(|d| d.rig_id == rig_id && d.kind == "sticking_limits")
+        .ok_or_else(|| ApiError::not_found("sticking-limits dataset"))?;
+    let Some(derived) = d.derived else {
+        return Err(ApiError::invalid_upload(
+            "this upload was rejected when it arrived; its raw body is kept",
+            Vec::new(),
+        ));
+    };
+    let estimate: serde_json::Value = serde_json::from_str(&derived).unwrap_or_default();
+    Ok(axum::Json(StickingLimitsUploaded {
+        id: d.id,
+        rig_id: d.rig_id,
+        kind: d.kind,
+        rows: estimate.get("rows").and_then(|r| r.as_u64()).unwrap_or(0) as usize,
+        estimate,
+        created_at: rfc3339(d.created_at_ms),
+    }))
+}

@@ -1,0 +1,479 @@
+//! Fit jobs: a table of fits claimed by workers in this process.
+//!
+//! - A worker claims the oldest queued fit (or a running one whose lease has
+//!   expired: its worker died) and holds a lease on it, renewed by a
+//!   heartbeat that also records progress and picks up cancel requests made
+//!   through any instance.
+//! - The fit itself runs in `spawn_blocking` ([`crate::pipeline::run_fit`]),
+//!   never on the async runtime. It polls an `AtomicBool`; that flag is set
+//!   by a cancel request, by the time budget, by a graceful shutdown whose
+//!   grace period ran out, or when the lease was lost. Which one set it first
+//!   decides the outcome (cancelled, failed "time budget exceeded", re-queued,
+//!   or nothing written).
+//! - Fits are deterministic given their stored seed, so a re-claimed fit
+//!   restarts from scratch and produces the same result.
+//!
+//! [`run_one_job`] claims and runs one job to its end: workers loop on it,
+//! and tests call it to drain the queue without sleeping.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use tokio::sync::{watch, Notify};
+
+use crate::pipeline::{self, FitFailure, FitInputs, FitProgressUpdate};
+use crate::store::{now_ms, DynStore, Fit, FitStatus, NewModel, Progress};
+
+/// After this many claims a fit is failed instead of retried (its workers
+/// keep dying on it).
+pub const MAX_ATTEMPTS: i64 = 5;
+
+const STOP_NONE: u8 = 0;
+const STOP_CANCEL: u8 = 1;
+const STOP_TIME_BUDGET: u8 = 2;
+const STOP_SHUTDOWN: u8 = 3;
+const STOP_LEASE_LOST: u8 = 4;
+
+/// The cancel flag of a running fit and why it was set.
+pub struct RunningFit {
+    pub cancel: AtomicBool,
+    reason: AtomicU8,
+}
+
+impl RunningFit {
+    fn new() -> Self {
+        RunningFit {
+            cancel: AtomicBool::new(false),
+            reason: AtomicU8::new(STOP_NONE),
+        }
+    }
+    /// Sets the flag; the first reason given wins.
+    fn stop(&self, reason: u8) {
+        let _ = self
+            .reason
+            .compare_exchange(STOP_NONE, reason, Ordering::SeqCst, Ordering::SeqCst);
+        self.cancel.store(true, Ordering::SeqCst);
+    }
+    fn reason(&self) -> u8 {
+        self.reason.load(Ordering::SeqCst)
+    }
+}
+
+/// The fits running in this process, by id.
+#[derive(Default)]
+pub struct Registry {
+    running: Mutex<HashMap<String, Arc<RunningFit>>>,
+}
+
+impl Registry {
+    /// Flips the cancel flag of a fit running here; false if it is not running here.
+    pub fn cancel(&self, fit_id: &str) -> bool {
+        let r = self
+            .running
+            .lock()
+            .ok()
+            .and_then(|m| m.get(fit_id).cloned());
+        match r {
+            Some(r) => {
+                r.stop(STOP_CANCEL);
+                true
+            }
+            None => false,
+        }
+    }
+    pub fn len(&self) -> usize {
+        self.running.lock().map(|m| m.len()).unwrap_or(0)
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    fn insert(&self, id: &str, r: Arc<RunningFit>) {
+        if let Ok(mut m) = self.running.lock() {
+            m.insert(id.to_string(), r);
+        }
+    }
+    fn remove(&self, id: &str) {
+        if let Ok(mut m) = self.running.lock() {
+            m.remove(id);
+        }
+    }
+}
+
+/// What a worker needs.
+#[derive(Clone)]
+pub struct WorkerContext {
+    pub store: DynStore,
+    /// Lease owner name: unique per process and worker.
+    pub owner: String,
+    pub lease: Duration,
+    /// How often progress is written and the lease renewed.
+    pub heartbeat: Duration,
+    pub shutdown_grace: Duration,
+    pub registry: Arc<Registry>,
+    /// `true` once shutdown has begun.
+    pub shutdown: watch::Receiver<bool>,
+}
+
+impl WorkerContext {
+    /// A context with its own registry and no shutdown signal (for tests).
+    pub fn standalone(store: DynStore, owner: impl Into<String>, lease: Duration) -> Self {
+        let (tx, rx) = watch::channel(false);
+        // Keep the sender alive for the life of the process: a dropped sender
+        // would read as "changed" to `changed()` waiters.
+        std::mem::forget(tx);
+        WorkerContext {
+            store,
+            owner: owner.into(),
+            lease,
+            heartbeat: heartbeat_for(lease),
+            shutdown_grace: Duration::from_secs(10),
+            registry: Arc::new(Registry::default()),
+            shutdown: rx,
+        }
+    }
+}
+
+/// Progress writes: a few per second, and at least three per lease.
+pub fn heartbeat_for(lease: Duration) -> Duration {
+    (lease / 3)
+        .min(Duration::from_millis(250))
+        .max(Duration::from_millis(20))
+}
+
+/// How a job ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum JobOutcome {
+    Succeeded {
+        fit_id: String,
+        model_id: String,
+    },
+    Failed {
+        fit_id: String,
+        reason: String,
+    },
+    Cancelled {
+        fit_id: String,
+    },
+    /// Given back to the queue (shutdown).
+    Requeued {
+        fit_id: String,
+    },
+    /// Another worker owns it now; nothing was written.
+    LeaseLost {
+        fit_id: String,
+    },
+}
+
+fn progress_from(p: &FitProgressUpdate) -> Progress {
+    Progress {
+        iterations: p.iterations.min(i64::MAX as u64) as i64,
+        evaluations: p.evaluations.min(i64::MAX as u64) as i64,
+        best_cost: Some(p.best_cost).filter(|c| c.is_finite()),
+        phase: Some(p.phase.clone()),
+    }
+}
+
+/// Loads the stored inputs of a fit.
+async fn load_inputs(store: &DynStore, fit: &Fit) -> Result<FitInputs, String> {
+    let trace = store
+        .get_dataset(&fit.lab_id, &fit.trace_id)
+        .await
+        .map_err(|e| format!("database: {e}"))?
+        .ok_or("the trace is gone")?;
+    let trace_csv = String::from_utf8(trace.raw_body)
+        .map_err(|_| "the stored trace is not UTF-8".to_string())?;
+    let experiment_json = trace
+        .experiment
+        .ok_or("the trace has no experiment metadata")?;
+    let sticking_limits_csv = match &fit.sticking_limits_id {
+        Some(id) => {
+            let d = store
+                .get_dataset(&fit.lab_id, id)
+                .await
+                .map_err(|e| format!("database: {e}"))?
+                .ok_or("the sticking limits are gone")?;
+            Some(
+                String::from_utf8(d.raw_body)
+                    .map_err(|_| "the stored sticking limits are not UTF-8".to_string())?,
+            )
+        }
+        None => None,
+    };
+    Ok(FitInputs {
+        trace_csv,
+        experiment_json,
+        sticking_limits_csv,
+        family: fit.family.clone(),
+        seed: fit.seed_u64(),
+        max_evaluations: fit.max_evaluations.max(1) as u64,
+    })
+}
+
+/// Claims one job and runs it to its end. `Ok(None)` when the queue is empty.
+pub async fn run_one_job(ctx: &WorkerContext) -> anyhow::Result<Option<JobOutcome>> {
+    let store = &ctx.store;
+    let Some(fit) = store
+        .claim_fit(&ctx.owner, now_ms(), ctx.lease.as_millis() as i64)
+        .await?
+    else {
+        return Ok(None);
+    };
+    let id = fit.id.clone();
+    tracing::info!(fit_id = %id, attempt = fit.attempts, family = %fit.family, "fit claimed");
+    let zero = Progress {
+        iterations: 0,
+        evaluations: 0,
+        best_cost: None,
+        phase: None,
+    };
+
+    if fit.cancel_requested {
+        store
+            .finish_fit(
+                &id,
+                &ctx.owner,
+                FitStatus::Cancelled,
+                &zero,
+                Some("cancelled by request"),
+            )
+            .await?;
+        return Ok(Some(JobOutcome::Cancelled { fit_id: id }));
+    }
+    if fit.attempts > MAX_ATTEMPTS {
+        let reason =
+            format!("gave up after {MAX_ATTEMPTS} attempts: the workers running it kept stopping");
+        store
+            .finish_fit(&id, &ctx.owner, FitStatus::Failed, &zero, Some(&reason))
+            .await?;
+        return Ok(Some(JobOutcome::Failed { fit_id: id, reason }));
+    }
+    let inputs = match load_inputs(store, &fit).await {
+        Ok(i) => i,
+        Err(reason) => {
+            store
+                .finish_fit(&id, &ctx.owner, FitStatus::Failed, &zero, Some(&reason))
+                .await?;
+            return Ok(Some(JobOutcome::Failed { fit_id: id, reason }));
+        }
+    };
+
+    let running = Arc::new(RunningFit::new());
+    ctx.registry.insert(&id, running.clone());
+    metrics::gauge!("stickslip_fit_workers_busy").increment(1.0);
+    let started = Instant::now();
+    let latest: Arc<Mutex<Progress>> = Arc::new(Mutex::new(zero.clone()));
+
+    let handle = {
+        let running = running.clone();
+        let latest = latest.clone();
+        tokio::task::spawn_blocking(move || {
+            let report = |p: FitProgressUpdate| {
+                if let Ok(mut l) = latest.lock() {
+                    *l = progress_from(&p);
+                }
+            };
+            pipeline::run_fit(&inputs, &running.cancel, &report)
+        })
+    };
+    tokio::pin!(handle);
+
+    let deadline =
+        tokio::time::Instant::now() + Duration::from_millis(fit.time_budget_ms.max(1) as u64);
+    let mut ticker = tokio::time::interval(ctx.heartbeat);
+    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut shutdown = ctx.shutdown.clone();
+    let mut grace_deadline: Option<tokio::time::Instant> = if *shutdown.borrow() {
+        Some(tokio::time::Instant::now() + ctx.shutdown_grace)
+    } else {
+        None
+    };
+    let mut reported_evals = 0i64;
+
+    let joined = loop {
+        tokio::select! {
+            r = &mut handle => break r,
+            _ = ticker.tick() => {
+                let p = latest.lock().map(|l| l.clone()).unwrap_or_else(|_| zero.clone());
+                metrics::counter!("stickslip_fit_evaluations_total").increment((p.evaluations - reported_evals).max(0) as u64);
+                reported_evals = reported_evals.max(p.evaluations);
+                let until = now_ms() + ctx.lease.as_millis() as i64;
+                match store.heartbeat(&id, &ctx.owner, &p, until).await {
+                    Ok(hb) if !hb.lease_held => running.stop(STOP_LEASE_LOST),
+                    Ok(hb) if hb.cancel_requested => running.stop(STOP_CANCEL),
+                    Ok(_) => {}
+                    Err(e) => tracing::warn!(fit_id = %id, error = %e, "heartbeat failed"),
+                }
+            }
+            _ = tokio::time::sleep_until(deadline) => running.stop(STOP_TIME_BUDGET),
+            _ = async {
+                match grace_deadline {
+                    Some(d) => tokio::time::sleep_until(d).await,
+                    None => std::future::pending::<()>().await,
+                }
+            } => running.stop(STOP_SHUTDOWN),
+            changed = shutdown.changed(), if grace_deadline.is_none() => {
+                if changed.is_err() || *shutdown.borrow() {
+                    grace_deadline = Some(tokio::time::Instant::now() + ctx.shutdown_grace);
+                }
+            }
+        }
+    };
+
+    ctx.registry.remove(&id);
+    metrics::gauge!("stickslip_fit_workers_busy").decrement(1.0);
+    let mut progress = latest.lock().map(|l| l.clone()).unwrap_or(zero);
+    metrics::counter!("stickslip_fit_evaluations_total")
+        .increment((progress.evaluations - reported_evals).max(0) as u64);
+    let elapsed = started.elapsed().as_secs_f64();
+
+    let outcome = match joined {
+        Ok(Ok(result)) => {
+            if let Some(e) = result.get("evaluations").and_then(|v| v.as_i64()) {
+                progress.evaluations = progress.evaluations.max(e);
+            }
+            if let Some(c) = result
+                .get("cost")
+                .and_then(|v| v.as_f64())
+                .filter(|c| c.is_finite())
+            {
+                progress.best_cost = Some(c);
+            }
+            progress.phase = Some("done".into());
+            let family = result
+                .get("model")
+                .and_then(|m| m.get("family"))
+                .and_then(|f| f.as_str())
+                .unwrap_or(&fit.family)
+                .to_string();
+            let model = NewModel {
+                id: crate::store::new_id(),
+                lab_id: fit.lab_id.clone(),
+                rig_id: fit.rig_id.clone(),
+                fit_id: id.clone(),
+                family,
+                body: result.to_string(),
+                created_at_ms: now_ms(),
+            };
+            if store
+                .complete_fit(&id, &ctx.owner, &progress, &model)
+                .await?
+            {
+                JobOutcome::Succeeded {
+                    fit_id: id.clone(),
+                    model_id: model.id,
+                }
+            } else {
+                JobOutcome::LeaseLost { fit_id: id.clone() }
+            }
+        }
+        Ok(Err(FitFailure::Cancelled)) => match running.reason() {
+            STOP_TIME_BUDGET => {
+                let reason = "time budget exceeded".to_string();
+                finish(ctx, &id, FitStatus::Failed, &progress, &reason).await?
+            }
+            STOP_SHUTDOWN => {
+                if store.release_fit(&id, &ctx.owner).await? {
+                    JobOutcome::Requeued { fit_id: id.clone() }
+                } else {
+                    JobOutcome::LeaseLost { fit_id: id.clone() }
+                }
+            }
+            STOP_LEASE_LOST => JobOutcome::LeaseLost { fit_id: id.clone() },
+            _ => {
+                finish(
+                    ctx,
+                    &id,
+                    FitStatus::Cancelled,
+                    &progress,
+                    "cancelled by request",
+                )
+                .await?
+            }
+        },
+        Ok(Err(FitFailure::Invalid(m))) => {
+            finish(
+                ctx,
+                &id,
+                FitStatus::Failed,
+                &progress,
+                &format!("invalid input: {m}"),
+            )
+            .await?
+        }
+        Ok(Err(FitFailure::Failed(m))) => {
+            finish(ctx, &id, FitStatus::Failed, &progress, &m).await?
+        }
+        Err(join) => {
+            tracing::error!(fit_id = %id, error = %join, "fit panicked");
+            finish(
+                ctx,
+                &id,
+                FitStatus::Failed,
+                &progress,
+                "internal error: the fit aborted",
+            )
+            .await?
+        }
+    };
+    let label = match &outcome {
+        JobOutcome::Succeeded { .. } => "succeeded",
+        JobOutcome::Failed { .. } => "failed",
+        JobOutcome::Cancelled { .. } => "cancelled",
+        JobOutcome::Requeued { .. } => "requeued",
+        JobOutcome::LeaseLost { .. } => "lease_lost",
+    };
+    metrics::histogram!("stickslip_fit_duration_seconds", "outcome" => label).record(elapsed);
+    tracing::info!(fit_id = %id, outcome = label, elapsed_s = elapsed, evaluations = progress.evaluations, "fit ended");
+    Ok(Some(outcome))
+}
+
+async fn finish(
+    ctx: &WorkerContext,
+    id: &str,
+    status: FitStatus,
+    progress: &Progress,
+    reason: &str,
+) -> anyhow::Result<JobOutcome> {
+    if !ctx
+        .store
+        .finish_fit(id, &ctx.owner, status, progress, Some(reason))
+        .await?
+    {
+        return Ok(JobOutcome::LeaseLost {
+            fit_id: id.to_string(),
+        });
+    }
+    Ok(match status {
+        FitStatus::Cancelled => JobOutcome::Cancelled {
+            fit_id: id.to_string(),
+        },
+        _ => JobOutcome::Failed {
+            fit_id: id.to_string(),
+            reason: reason.to_string(),
+        },
+    })
+}
+
+/// Runs a worker until shutdown: claims jobs, runs them, and waits for a
+/// wake-up (a new fit in this process) or the poll interval when idle.
+pub async fn worker_loop(ctx: WorkerContext, wake: Arc<Notify>, poll: Duration) {
+    let mut shutdown = ctx.shutdown.clone();
+    loop {
+        if *shutdown.borrow() {
+            break;
+        }
+        match run_one_job(&ctx).await {
+            Ok(Some(_)) => continue,
+            Ok(None) => {}
+            Err(e) => tracing::warn!(worker = %ctx.owner, error = %e, "worker error"),
+        }
+        tokio::select! {
+            _ = wake.notified() => {}
+            _ = tokio::time::sleep(poll) => {}
+            _ = shutdown.changed() => {}
+        }
+    }
+    tracing::info!(worker = %ctx.owner, "worker stopped");
+}

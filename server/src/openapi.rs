@@ -1,0 +1,63 @@
+//! The OpenAPI 3.1 document, generated with utoipa from the handlers'
+//! annotations and served at `GET /openapi.json`.
+
+use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+use utoipa::{Modify, OpenApi};
+
+use crate::http;
+
+struct BearerAuth;
+
+impl Modify for BearerAuth {
+    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
+        let components = openapi.components.get_or_insert_with(Default::default);
+        components.add_security_scheme(
+            "bearer",
+            SecurityScheme::Http(
+                HttpBuilder::new()
+                    .scheme(HttpAuthScheme::Bearer)
+                    .description(Some(
+                        "A lab token from `stickslip token create --lab NAME`.",
+                    ))
+                    .build(),
+            ),
+        );
+    }
+}
+
+#[derive(OpenApi)]
+#[openapi(
+    info(
+        title = "stickslip",
+        description = "Identify a rig's stick-slip friction model and the levels of its friction compensator from a PD sticking-limit table and a PID limit-cycle trace.\n\nEvery error is an RFC 9457 `application/problem+json` document. Every rig, dataset, fit and model belongs to the lab of the bearer token; another lab's ids answer 404. Uploads are stored verbatim before anything is derived from them. `Idempotency-Key` on uploads and fit creation makes retries safe.",
+    ),
+    paths(
+        http::rigs::create_rig, http::rigs::list_rigs, http::rigs::get_rig,
+        http::sticking_limits::upload, http::sticking_limits::get_one,
+        http::traces::upload, http::traces::get_one,
+        http::fits::create_fit, http::fits::get_fit, http::fits::fit_events, http::fits::cancel_fit,
+        http::models::get_model, http::models::rig_models,
+        http::ops::healthz, http::ops::readyz, http::ops::metrics, http::ops::openapi,
+    ),
+    components(schemas(
+        crate::error::Problem, crate::error::FieldError,
+        http::rigs::RigCreate, http::rigs::RigView, http::rigs::RigList,
+        http::sticking_limits::StickingLimitsUploaded, http::traces::TraceUploaded,
+        http::fits::FitCreate, http::fits::FitOptions, http::fits::FitView, http::fits::FitProgressView, http::fits::EffectiveOptions,
+        http::models::ModelView, http::models::ModelSummary, http::models::RigModels,
+        http::ops::Health, http::ops::Ready,
+    )),
+    modifiers(&BearerAuth),
+    tags(
+        (name = "rigs", description = "Rigs and their default experiment settings"),
+        (name = "uploads", description = "Sticking-limit tables and traces, stored verbatim"),
+        (name = "fits", description = "Fit jobs, their progress (SSE) and cancellation"),
+        (name = "models", description = "Identified friction models and compensation"),
+        (name = "ops", description = "Health, readiness, metrics, this document (no auth)"),
+    )
+)]
+pub struct ApiDoc;
+
+pub fn document() -> utoipa::openapi::OpenApi {
+    ApiDoc::openapi()
+}

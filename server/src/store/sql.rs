@@ -1,0 +1,415 @@
+//! The SQL both backends share, written once. `$N` placeholders work on
+//! SQLite and PostgreSQL alike; `impl_store!` expands the same method bodies
+//! for each backend's pool type. The only per-backend piece is the claim
+//! statement.
+
+macro_rules! impl_store {
+    ($store:ty, $db:ty, $backend:literal, $claim_sql:expr) => {
+        #[async_trait::async_trait]
+        impl $crate::store::Store for $store {
+            fn backend(&self) -> &'static str {
+                $backend
+            }
+
+            async fn ready(&self) -> $crate::store::StoreResult<bool> {
+                let applied: Vec<(i64,)> =
+                    sqlx::query_as("SELECT version FROM _sqlx_migrations WHERE success = TRUE")
+                        .fetch_all(&self.read)
+                        .await?;
+                let applied: std::collections::HashSet<i64> = applied.into_iter().map(|r| r.0).collect();
+                Ok(Self::migrator().iter().all(|m| applied.contains(&m.version)))
+            }
+
+            async fn ensure_lab(&self, name: &str) -> $crate::store::StoreResult<$crate::store::Lab> {
+                sqlx::query("INSERT INTO labs (id, name, created_at_ms) VALUES ($1, $2, $3) ON CONFLICT (name) DO NOTHING")
+                    .bind($crate::store::new_id())
+                    .bind(name)
+                    .bind($crate::store::now_ms())
+                    .execute(&self.write)
+                    .await?;
+                sqlx::query_as("SELECT id, name, created_at_ms FROM labs WHERE name = $1")
+                    .bind(name)
+                    .fetch_one(&self.write)
+                    .await
+            }
+
+            async fn insert_token(&self, lab_id: &str, token_hash: &str) -> $crate::store::StoreResult<()> {
+                sqlx::query("INSERT INTO tokens (token_hash, lab_id, created_at_ms) VALUES ($1, $2, $3)")
+                    .bind(token_hash)
+                    .bind(lab_id)
+                    .bind($crate::store::now_ms())
+                    .execute(&self.write)
+                    .await?;
+                Ok(())
+            }
+
+            async fn lab_for_token(&self, token_hash: &str) -> $crate::store::StoreResult<Option<String>> {
+                let row: Option<(String,)> = sqlx::query_as("SELECT lab_id FROM tokens WHERE token_hash = $1")
+                    .bind(token_hash)
+                    .fetch_optional(&self.read)
+                    .await?;
+                Ok(row.map(|r| r.0))
+            }
+
+            async fn insert_rig(&self, rig: &$crate::store::Rig) -> $crate::store::StoreResult<()> {
+                sqlx::query("INSERT INTO rigs (id, lab_id, name, defaults, created_at_ms) VALUES ($1, $2, $3, $4, $5)")
+                    .bind(&rig.id)
+                    .bind(&rig.lab_id)
+                    .bind(&rig.name)
+                    .bind(&rig.defaults)
+                    .bind(rig.created_at_ms)
+                    .execute(&self.write)
+                    .await?;
+                Ok(())
+            }
+
+            async fn get_rig(&self, lab_id: &str, id: &str) -> $crate::store::StoreResult<Option<$crate::store::Rig>> {
+                sqlx::query_as("SELECT id, lab_id, name, defaults, created_at_ms FROM rigs WHERE id = $1 AND lab_id = $2")
+                    .bind(id)
+                    .bind(lab_id)
+                    .fetch_optional(&self.read)
+                    .await
+            }
+
+            async fn list_rigs(&self, lab_id: &str) -> $crate::store::StoreResult<Vec<$crate::store::Rig>> {
+                sqlx::query_as(
+                    "SELECT id, lab_id, name, defaults, created_at_ms FROM rigs WHERE lab_id = $1 ORDER BY created_at_ms, id",
+                )
+                .bind(lab_id)
+                .fetch_all(&self.read)
+                .await
+            }
+
+            async fn insert_dataset(&self, d: &$crate::store::NewDataset) -> $crate::store::StoreResult<()> {
+                sqlx::query(
+                    "INSERT INTO datasets (id, lab_id, rig_id, kind, content_type, raw_body, metadata_raw, experiment, created_at_ms) \
+                     VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9)",
+                )
+                .bind(&d.id)
+                .bind(&d.lab_id)
+                .bind(&d.rig_id)
+                .bind(d.kind.as_str())
+                .bind(&d.content_type)
+                .bind(&d.raw_body)
+                .bind(&d.metadata_raw)
+                .bind(&d.experiment)
+                .bind(d.created_at_ms)
+                .execute(&self.write)
+                .await?;
+                Ok(())
+            }
+
+            async fn set_dataset_result(
+                &self,
+                id: &str,
+                derived: Option<&str>,
+                error: Option<&str>,
+            ) -> $crate::store::StoreResult<()> {
+                sqlx::query("UPDATE datasets SET derived = $2, error = $3 WHERE id = $1")
+                    .bind(id)
+                    .bind(derived)
+                    .bind(error)
+                    .execute(&self.write)
+                    .await?;
+                Ok(())
+            }
+
+            async fn get_dataset(&self, lab_id: &str, id: &str) -> $crate::store::StoreResult<Option<$crate::store::Dataset>> {
+                sqlx::query_as(
+                    "SELECT id, lab_id, rig_id, kind, content_type, raw_body, metadata_raw, experiment, derived, error, created_at_ms \
+                     FROM datasets WHERE id = $1 AND lab_id = $2",
+                )
+                .bind(id)
+                .bind(lab_id)
+                .fetch_optional(&self.read)
+                .await
+            }
+
+            async fn insert_fit(&self, f: &$crate::store::NewFit) -> $crate::store::StoreResult<()> {
+                sqlx::query(
+                    "INSERT INTO fits (id, lab_id, rig_id, trace_id, sticking_limits_id, family, seed, max_evaluations, \
+                     time_budget_ms, status, created_at_ms) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, 'queued', $10)",
+                )
+                .bind(&f.id)
+                .bind(&f.lab_id)
+                .bind(&f.rig_id)
+                .bind(&f.trace_id)
+                .bind(&f.sticking_limits_id)
+                .bind(&f.family)
+                .bind(f.seed as i64)
+                .bind(f.max_evaluations)
+                .bind(f.time_budget_ms)
+                .bind(f.created_at_ms)
+                .execute(&self.write)
+                .await?;
+                Ok(())
+            }
+
+            async fn get_fit(&self, lab_id: &str, id: &str) -> $crate::store::StoreResult<Option<$crate::store::Fit>> {
+                sqlx::query_as("SELECT * FROM fits WHERE id = $1 AND lab_id = $2")
+                    .bind(id)
+                    .bind(lab_id)
+                    .fetch_optional(&self.read)
+                    .await
+            }
+
+            async fn claim_fit(&self, owner: &str, now_ms: i64, lease_ms: i64) -> $crate::store::StoreResult<Option<$crate::store::Fit>> {
+                sqlx::query_as($claim_sql)
+                    .bind(owner)
+                    .bind(now_ms)
+                    .bind(now_ms + lease_ms)
+                    .fetch_optional(&self.write)
+                    .await
+            }
+
+            async fn heartbeat(
+                &self,
+                id: &str,
+                owner: &str,
+                p: &$crate::store::Progress,
+                lease_until_ms: i64,
+            ) -> $crate::store::StoreResult<$crate::store::Heartbeat> {
+                let row: Option<(bool,)> = sqlx::query_as(
+                    "UPDATE fits SET lease_expires_at_ms = $3, iterations = $4, evaluations = $5, best_cost = $6, phase = $7 \
+                     WHERE id = $1 AND lease_owner = $2 AND status = 'running' RETURNING cancel_requested",
+                )
+                .bind(id)
+                .bind(owner)
+                .bind(lease_until_ms)
+                .bind(p.iterations)
+                .bind(p.evaluations)
+                .bind(p.best_cost)
+                .bind(&p.phase)
+                .fetch_optional(&self.write)
+                .await?;
+                Ok(match row {
+                    Some((cancel_requested,)) => $crate::store::Heartbeat { lease_held: true, cancel_requested },
+                    None => $crate::store::Heartbeat { lease_held: false, cancel_requested: false },
+                })
+            }
+
+            async fn complete_fit(
+                &self,
+                id: &str,
+                owner: &str,
+                p: &$crate::store::Progress,
+                m: &$crate::store::NewModel,
+            ) -> $crate::store::StoreResult<bool> {
+                let mut tx = self.write.begin().await?;
+                let done = sqlx::query(
+                    "UPDATE fits SET status = 'succeeded', finished_at_ms = $3, model_id = $4, iterations = $5, \
+                     evaluations = $6, best_cost = $7, phase = $8, lease_owner = NULL, lease_expires_at_ms = NULL \
+                     WHERE id = $1 AND lease_owner = $2 AND status = 'running'",
+                )
+                .bind(id)
+                .bind(owner)
+                .bind(m.created_at_ms)
+                .bind(&m.id)
+                .bind(p.iterations)
+                .bind(p.evaluations)
+                .bind(p.best_cost)
+                .bind(&p.phase)
+                .execute(&mut *tx)
+                .await?
+                .rows_affected();
+                if done != 1 {
+                    tx.rollback().await?;
+                    return Ok(false);
+                }
+                sqlx::query(
+                    "INSERT INTO models (id, lab_id, rig_id, fit_id, family, body, created_at_ms) VALUES ($1, $2, $3, $4, $5, $6, $7)",
+                )
+                .bind(&m.id)
+                .bind(&m.lab_id)
+                .bind(&m.rig_id)
+                .bind(&m.fit_id)
+                .bind(&m.family)
+                .bind(&m.body)
+                .bind(m.created_at_ms)
+                .execute(&mut *tx)
+                .await?;
+                tx.commit().await?;
+                Ok(true)
+            }
+
+            async fn finish_fit(
+                &self,
+                id: &str,
+                owner: &str,
+                status: $crate::store::FitStatus,
+                p: &$crate::store::Progress,
+                failure: Option<&str>,
+            ) -> $crate::store::StoreResult<bool> {
+                let n = sqlx::query(
+                    "UPDATE fits SET status = $3, finished_at_ms = $4, failure = $5, iterations = $6, evaluations = $7, \
+                     best_cost = $8, phase = $9, lease_owner = NULL, lease_expires_at_ms = NULL \
+                     WHERE id = $1 AND lease_owner = $2 AND status = 'running'",
+                )
+                .bind(id)
+                .bind(owner)
+                .bind(status.as_str())
+                .bind($crate::store::now_ms())
+                .bind(failure)
+                .bind(p.iterations)
+                .bind(p.evaluations)
+                .bind(p.best_cost)
+                .bind(&p.phase)
+                .execute(&self.write)
+                .await?
+                .rows_affected();
+                Ok(n == 1)
+            }
+
+            async fn release_fit(&self, id: &str, owner: &str) -> $crate::store::StoreResult<bool> {
+                let n = sqlx::query(
+                    "UPDATE fits SET status = 'queued', lease_owner = NULL, lease_expires_at_ms = NULL, started_at_ms = NULL, \
+                     attempts = attempts - 1 WHERE id = $1 AND lease_owner = $2 AND status = 'running'",
+                )
+                .bind(id)
+                .bind(owner)
+                .execute(&self.write)
+                .await?
+                .rows_affected();
+                Ok(n == 1)
+            }
+
+            async fn request_cancel(&self, lab_id: &str, id: &str) -> $crate::store::StoreResult<$crate::store::CancelOutcome> {
+                use $crate::store::CancelOutcome;
+                let now: $crate::store::Fit = match sqlx::query_as(
+                    "UPDATE fits SET status = 'cancelled', cancel_requested = TRUE, finished_at_ms = $3, \
+                     failure = 'cancelled by request before it started' \
+                     WHERE id = $1 AND lab_id = $2 AND status = 'queued' RETURNING *",
+                )
+                .bind(id)
+                .bind(lab_id)
+                .bind($crate::store::now_ms())
+                .fetch_optional(&self.write)
+                .await?
+                {
+                    Some(f) => return Ok(CancelOutcome::CancelledNow(f)),
+                    None => match sqlx::query_as(
+                        "UPDATE fits SET cancel_requested = TRUE WHERE id = $1 AND lab_id = $2 AND status = 'running' RETURNING *",
+                    )
+                    .bind(id)
+                    .bind(lab_id)
+                    .fetch_optional(&self.write)
+                    .await?
+                    {
+                        Some(f) => return Ok(CancelOutcome::Requested(f)),
+                        None => match sqlx::query_as("SELECT * FROM fits WHERE id = $1 AND lab_id = $2")
+                            .bind(id)
+                            .bind(lab_id)
+                            .fetch_optional(&self.write)
+                            .await?
+                        {
+                            Some(f) => f,
+                            None => return Ok(CancelOutcome::NotFound),
+                        },
+                    },
+                };
+                Ok(CancelOutcome::AlreadyFinished(now))
+            }
+
+            async fn fit_counts(&self) -> $crate::store::StoreResult<(i64, i64)> {
+                let (q,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM fits WHERE status = 'queued'")
+                    .fetch_one(&self.read)
+                    .await?;
+                let (r,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM fits WHERE status = 'running'")
+                    .fetch_one(&self.read)
+                    .await?;
+                Ok((q, r))
+            }
+
+            async fn get_model(&self, lab_id: &str, id: &str) -> $crate::store::StoreResult<Option<$crate::store::Model>> {
+                sqlx::query_as(
+                    "SELECT id, lab_id, rig_id, fit_id, family, body, created_at_ms FROM models WHERE id = $1 AND lab_id = $2",
+                )
+                .bind(id)
+                .bind(lab_id)
+                .fetch_optional(&self.read)
+                .await
+            }
+
+            async fn list_models_for_rig(&self, lab_id: &str, rig_id: &str) -> $crate::store::StoreResult<Vec<$crate::store::Model>> {
+                sqlx::query_as(
+                    "SELECT id, lab_id, rig_id, fit_id, family, body, created_at_ms FROM models \
+                     WHERE rig_id = $1 AND lab_id = $2 ORDER BY created_at_ms, id",
+                )
+                .bind(rig_id)
+                .bind(lab_id)
+                .fetch_all(&self.read)
+                .await
+            }
+
+            async fn reserve_idempotency_key(
+                &self,
+                lab_id: &str,
+                route: &str,
+                key: &str,
+                request_hash: &str,
+            ) -> $crate::store::StoreResult<$crate::store::IdempotencyReservation> {
+                let n = sqlx::query(
+                    "INSERT INTO idempotency_keys (lab_id, route, key, request_hash, created_at_ms) VALUES ($1, $2, $3, $4, $5) \
+                     ON CONFLICT (lab_id, route, key) DO NOTHING",
+                )
+                .bind(lab_id)
+                .bind(route)
+                .bind(key)
+                .bind(request_hash)
+                .bind($crate::store::now_ms())
+                .execute(&self.write)
+                .await?
+                .rows_affected();
+                if n == 1 {
+                    return Ok($crate::store::IdempotencyReservation::Reserved);
+                }
+                let rec: $crate::store::IdempotencyRecord = sqlx::query_as(
+                    "SELECT request_hash, status_code, response_body, location FROM idempotency_keys \
+                     WHERE lab_id = $1 AND route = $2 AND key = $3",
+                )
+                .bind(lab_id)
+                .bind(route)
+                .bind(key)
+                .fetch_one(&self.write)
+                .await?;
+                Ok($crate::store::IdempotencyReservation::Existing(rec))
+            }
+
+            async fn complete_idempotency_key(
+                &self,
+                lab_id: &str,
+                route: &str,
+                key: &str,
+                status: i64,
+                body: &str,
+                location: Option<&str>,
+            ) -> $crate::store::StoreResult<()> {
+                sqlx::query(
+                    "UPDATE idempotency_keys SET status_code = $4, response_body = $5, location = $6 \
+                     WHERE lab_id = $1 AND route = $2 AND key = $3",
+                )
+                .bind(lab_id)
+                .bind(route)
+                .bind(key)
+                .bind(status)
+                .bind(body)
+                .bind(location)
+                .execute(&self.write)
+                .await?;
+                Ok(())
+            }
+
+            async fn release_idempotency_key(&self, lab_id: &str, route: &str, key: &str) -> $crate::store::StoreResult<()> {
+                sqlx::query("DELETE FROM idempotency_keys WHERE lab_id = $1 AND route = $2 AND key = $3 AND status_code IS NULL")
+                    .bind(lab_id)
+                    .bind(route)
+                    .bind(key)
+                    .execute(&self.write)
+                    .await?;
+                Ok(())
+            }
+        }
+    };
+}
+
+pub(crate) use impl_store;
