@@ -25,8 +25,8 @@ pub enum Command {
     /// Manage bearer tokens.
     #[command(subcommand)]
     Token(TokenCommand),
-    //TMP #[command(flatten)]
-    //TMP Offline(crate::cli::Command),
+    #[command(flatten)]
+    Offline(crate::cli::Command),
 }
 
 #[derive(Debug, Subcommand)]

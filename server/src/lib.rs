@@ -30,7 +30,7 @@ pub fn main_entry() -> ExitCode {
         Command::Token(TokenCommand::Create { lab, database_url }) => {
             run_async(token_create(lab, database_url))
         }
-        //TMP        Command::Offline(cmd) => cli::run(cmd),
+        Command::Offline(cmd) => cli::run(cmd),
     }
 }
 
