@@ -666,7 +666,12 @@ mod tests {
         // Three rows: an estimate, but no trend.
         let e = estimate(&rows[..3], &EstimateOptions::default()).unwrap();
         assert!(e.fs_plus.trend.is_none() && e.fs_plus.gain_trend.is_none());
-        close(e.fs_plus.bound_factor_k, 7.656, 0.005, "k for n = 3");
+        close(
+            e.fs_plus.bound_factor_k,
+            10.553,
+            0.002,
+            "k for n = 3 (tables: 10.553)",
+        );
         let bad = EstimateOptions {
             bound_content: 1.0,
             ..EstimateOptions::default()

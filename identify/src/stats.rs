@@ -164,7 +164,7 @@ pub fn linear_fit(x: &[f64], y: &[f64]) -> Result<LinearFit> {
     let sxx: f64 = x.iter().map(|xi| (xi - xm).powi(2)).sum();
     // A spread below rounding noise of x itself is no spread.
     let scale = x.iter().fold(0.0_f64, |a, xi| a.max(xi.abs()));
-    if !(sxx > (1e-12 * scale).powi(2) * n as f64) {
+    if sxx.is_nan() || sxx <= (1e-12 * scale).powi(2) * n as f64 {
         return Err(Error::InsufficientData(
             "a linear fit needs at least two distinct x values".into(),
         ));
@@ -228,7 +228,7 @@ pub fn normal_quantile(p: f64) -> f64 {
 /// so integrating over that centre ± 14 (or from 0) loses less than 1e-40
 /// of the mass. Adaptive Gauss–Kronrod (7/15) to 1e-14 absolute.
 pub fn noncentral_t_cdf(t: f64, dof: f64, delta: f64) -> f64 {
-    if !(dof > 0.0) || t.is_nan() || delta.is_nan() {
+    if dof.is_nan() || dof <= 0.0 || t.is_nan() || delta.is_nan() {
         return f64::NAN;
     }
     if t == f64::INFINITY {
@@ -248,12 +248,12 @@ pub fn noncentral_t_cdf(t: f64, dof: f64, delta: f64) -> f64 {
     let centre = (dof - 0.5).max(0.0).sqrt();
     let lo = (centre - 14.0).max(0.0);
     let hi = centre + 14.0;
-    adaptive_gauss_kronrod(&f, lo, hi, 1e-14, 40).clamp(0.0, 1.0)
+    adaptive_gauss_kronrod(&f, lo, hi, 1e-14, 500).clamp(0.0, 1.0)
 }
 
 /// Quantile `t` with `P(T <= t) = p` of the noncentral t distribution:
-/// bracketing, then bisection to the resolution of `f64` (the CDF is
-/// monotone, so bisection cannot fail; ~100 CDF evaluations).
+/// bracketing, then bisection to a relative width of 1e-12 (the CDF is
+/// monotone, so bisection cannot fail; ~45 CDF evaluations).
 pub fn noncentral_t_quantile(p: f64, dof: f64, delta: f64) -> Result<f64> {
     if !(p > 0.0 && p < 1.0) {
         return Err(Error::param("p", "a probability in (0, 1)", p));
@@ -289,7 +289,7 @@ pub fn noncentral_t_quantile(p: f64, dof: f64, delta: f64) -> Result<f64> {
     }
     for _ in 0..200 {
         let mid = 0.5 * (lo + hi);
-        if mid <= lo || mid >= hi {
+        if hi - lo <= 1e-12 * (1.0 + mid.abs()) {
             break;
         }
         if cdf(mid) < p {
@@ -332,7 +332,7 @@ pub fn regression_tolerance_factor(dof: f64, h: f64, content: f64, confidence: f
             confidence,
         ));
     }
-    if !(dof >= 1.0) {
+    if dof.is_nan() || dof < 1.0 {
         return Err(Error::InsufficientData(format!(
             "a tolerance bound needs at least 1 degree of freedom for the scatter, got {dof}"
         )));
@@ -344,16 +344,20 @@ pub fn regression_tolerance_factor(dof: f64, h: f64, content: f64, confidence: f
     Ok(h.sqrt() * noncentral_t_quantile(confidence, dof, delta)?)
 }
 
-/// Adaptive Gauss–Kronrod (G7/K15) quadrature of `f` on `[a, b]`: a panel
-/// is accepted when the Kronrod and Gauss estimates agree within its share
-/// of `abs_tol`, else it is halved (at most `max_depth` times).
+/// Globally adaptive Gauss–Kronrod (G7/K15) quadrature of `f` on `[a, b]`,
+/// QUADPACK-style: the panel with the largest error estimate (|K15 - G7|) is
+/// halved until the summed estimate is below `abs_tol` or `max_panels`
+/// panels exist. (Halving the tolerance per panel instead can recurse
+/// forever once the target falls below rounding noise.)
 pub fn adaptive_gauss_kronrod(
     f: &dyn Fn(f64) -> f64,
     a: f64,
     b: f64,
     abs_tol: f64,
-    max_depth: u32,
+    max_panels: usize,
 ) -> f64 {
+    // QUADPACK's constants, verbatim (more digits than f64 keeps).
+    #[allow(clippy::excessive_precision)]
     fn panel(f: &dyn Fn(f64) -> f64, a: f64, b: f64) -> (f64, f64) {
         // Nodes and weights of QUADPACK's qk15.
         const XGK: [f64; 8] = [
@@ -398,28 +402,38 @@ pub fn adaptive_gauss_kronrod(
         }
         (k * h, (k - g).abs() * h)
     }
-    fn recurse(f: &dyn Fn(f64) -> f64, a: f64, b: f64, tol: f64, depth: u32) -> f64 {
-        let (k, err) = panel(f, a, b);
-        if err <= tol || depth == 0 {
-            return k;
-        }
-        let m = 0.5 * (a + b);
-        recurse(f, a, m, 0.5 * tol, depth - 1) + recurse(f, m, b, 0.5 * tol, depth - 1)
-    }
     // Start from a few panels so that a narrow peak cannot slip between nodes.
     const START: usize = 8;
     let w = (b - a) / START as f64;
-    (0..START)
+    // (left, right, integral, error)
+    let mut panels: Vec<(f64, f64, f64, f64)> = (0..START)
         .map(|i| {
-            recurse(
-                f,
-                a + i as f64 * w,
-                a + (i + 1) as f64 * w,
-                abs_tol / START as f64,
-                max_depth,
-            )
+            let (l, r) = (a + i as f64 * w, a + (i + 1) as f64 * w);
+            let (k, e) = panel(f, l, r);
+            (l, r, k, e)
         })
-        .sum()
+        .collect();
+    while panels.len() < max_panels.max(START) {
+        let total_err: f64 = panels.iter().map(|p| p.3).sum();
+        if total_err <= abs_tol {
+            break;
+        }
+        let (worst, _) = panels
+            .iter()
+            .enumerate()
+            .max_by(|x, y| x.1 .3.total_cmp(&y.1 .3))
+            .expect("at least one panel");
+        let (l, r, _, _) = panels.swap_remove(worst);
+        let m = 0.5 * (l + r);
+        if !(m > l && m < r) {
+            break; // cannot split any further in f64
+        }
+        let (k1, e1) = panel(f, l, m);
+        let (k2, e2) = panel(f, m, r);
+        panels.push((l, m, k1, e1));
+        panels.push((m, r, k2, e2));
+    }
+    panels.iter().map(|p| p.2).sum()
 }
 
 #[cfg(test)]
@@ -435,7 +449,7 @@ mod tests {
             let want = 1.0 / (deg as f64 + 1.0);
             assert!((got - want).abs() < 1e-13, "deg {deg}: {got} vs {want}");
         }
-        let got = adaptive_gauss_kronrod(&|x: f64| (-x * x).exp(), -10.0, 10.0, 1e-14, 30);
+        let got = adaptive_gauss_kronrod(&|x: f64| (-x * x).exp(), -10.0, 10.0, 1e-14, 200);
         assert!((got - std::f64::consts::PI.sqrt()).abs() < 1e-12, "{got}");
     }
 

@@ -1,0 +1,98 @@
+//! Offline subcommands of the `stickslip` binary: the same computations as
+//! the HTTP API, on local files, for a lab's scripts and a first look at a
+//! rig's data. Each subcommand is a clap `Args` struct plus a `run` that
+//! writes to any `Write` (so it is testable in-process); [`Command`] collects
+//! them for the binary, which flattens it into its own subcommands.
+
+pub mod static_friction;
+
+use std::io::Write;
+use std::path::Path;
+use std::process::ExitCode;
+
+use anyhow::Context;
+
+/// The offline subcommands.
+#[derive(Debug, clap::Subcommand)]
+pub enum Command {
+    /// Static friction levels Fs+ and Fs- from a sticking-limits CSV
+    /// (header kp,x_low,x_high; N/m, m, m): mean, spread, bound, outliers, trend.
+    StaticFriction(static_friction::StaticFrictionArgs),
+}
+
+/// Runs one offline subcommand, writing its result to stdout and any error
+/// (one line, naming the file and the place in it) to stderr.
+pub fn run(cmd: Command) -> ExitCode {
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    let result = match &cmd {
+        Command::StaticFriction(args) => static_friction::run(args, &mut out),
+    };
+    let _ = out.flush();
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Reads a UTF-8 text file; the error names the file and says what failed.
+pub fn read_file(path: impl AsRef<Path>) -> anyhow::Result<String> {
+    let path = path.as_ref();
+    let bytes = std::fs::read(path).with_context(|| match std::fs::metadata(path) {
+        Err(_) => format!("cannot read {}: no such file", path.display()),
+        Ok(m) if m.is_dir() => format!("cannot read {}: it is a directory", path.display()),
+        Ok(_) => format!("cannot read {}", path.display()),
+    })?;
+    String::from_utf8(bytes).map_err(|e| {
+        anyhow::anyhow!(
+            "cannot read {}: not UTF-8 text (invalid byte at offset {})",
+            path.display(),
+            e.utf8_error().valid_up_to()
+        )
+    })
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use std::path::PathBuf;
+
+    /// A file under the system temp dir with a name unique to this process
+    /// and `tag`; removed on drop.
+    pub(crate) struct TempFile(pub PathBuf);
+
+    impl TempFile {
+        pub(crate) fn new(tag: &str, contents: &[u8]) -> Self {
+            let p =
+                std::env::temp_dir().join(format!("stickslip-cli-{}-{tag}", std::process::id()));
+            std::fs::write(&p, contents).unwrap();
+            TempFile(p)
+        }
+    }
+
+    impl Drop for TempFile {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_file(&self.0);
+        }
+    }
+
+    #[test]
+    fn read_file_names_the_file() {
+        let e = read_file("/nonexistent/limits.csv").unwrap_err();
+        assert_eq!(
+            format!("{e:#}").split(':').next().unwrap(),
+            "cannot read /nonexistent/limits.csv"
+        );
+        assert!(format!("{e}").contains("no such file"), "{e}");
+        let e = read_file(std::env::temp_dir()).unwrap_err();
+        assert!(format!("{e}").contains("directory"), "{e}");
+        let f = TempFile::new("latin1.csv", b"kp,x_low,x_high\n\xe9\n");
+        let e = read_file(&f.0).unwrap_err();
+        assert!(format!("{e}").contains("not UTF-8"), "{e}");
+        let f = TempFile::new("ok.csv", b"hello");
+        assert_eq!(read_file(&f.0).unwrap(), "hello");
+    }
+}

@@ -1,0 +1,560 @@
+//! Experiment metadata JSON (SPEC §6): what the rig ran with, ⇄
+//! [`identify::controller::Experiment`].
+//!
+//! Strict on purpose: unknown fields are errors (a misspelt
+//! `force_limit_n` must not silently mean "no limit"), and so are settings
+//! that the chosen law or implementation would ignore (a `rate_hz` on a
+//! continuous controller, a `ki` on a PD law): a fit that simulates a
+//! different controller from the rig's is worthless.
+
+use identify::controller::{
+    ControllerConfig, Experiment, Gains, Implementation, InitialState, Law, Quantization, Rounding,
+};
+use serde::{Deserialize, Serialize};
+
+use super::WireError;
+
+/// `controller.law`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LawDto {
+    Pd,
+    Pid,
+    Compensated,
+}
+
+/// `controller.implementation`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ImplementationDto {
+    Sampled,
+    Continuous,
+}
+
+/// `quantization.force_rounding`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RoundingDto {
+    #[default]
+    Nearest,
+    Floor,
+}
+
+/// `controller` (gains in N/m, N·s/m, N/(m·s)).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerDto {
+    pub law: LawDto,
+    pub implementation: ImplementationDto,
+    pub kp: f64,
+    pub kd: f64,
+    /// Required for `pid`; 0 or omitted otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ki: Option<f64>,
+    /// Required for `sampled`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rate_hz: Option<f64>,
+    /// `sampled` only; default 0 (no filter).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position_filter_samples: Option<f64>,
+    /// `sampled` only; default 0 (no filter).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub derivative_filter_samples: Option<f64>,
+    /// Omitted: no saturation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub force_limit_n: Option<f64>,
+    /// `compensated` only, required there.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fs_plus_tilde_n: Option<f64>,
+    /// `compensated` only, required there.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fs_minus_tilde_n: Option<f64>,
+    /// `continuous` only; default `Implementation::DEFAULT_CONTINUOUS_STEP_S`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub step_s: Option<f64>,
+}
+
+/// `quantization`: resolutions (0 or omitted = none).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct QuantizationDto {
+    #[serde(default)]
+    pub position_m: f64,
+    /// `continuous` only.
+    #[serde(default)]
+    pub velocity_mps: f64,
+    #[serde(default)]
+    pub force_n: f64,
+    #[serde(default)]
+    pub force_rounding: RoundingDto,
+}
+
+/// `initial_state`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitialStateDto {
+    pub x_m: f64,
+    #[serde(default)]
+    pub v_mps: f64,
+}
+
+/// The whole document.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentDto {
+    pub mass_kg: f64,
+    pub controller: ControllerDto,
+    /// Omitted: no quantization.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub quantization: Option<QuantizationDto>,
+    /// Omitted: the trace starts on the cycle, from an unknown state.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub initial_state: Option<InitialStateDto>,
+}
+
+fn field_error(field: &str, message: impl Into<String>) -> WireError {
+    WireError::Json {
+        line: None,
+        column: Some(field.to_owned()),
+        message: message.into(),
+    }
+}
+
+/// Deserializes `text` as `T`, reporting the JSON path of the failing field
+/// and the line of the problem.
+pub(crate) fn from_json<T: for<'de> Deserialize<'de>>(text: &str) -> Result<T, WireError> {
+    let mut de = serde_json::Deserializer::from_str(text);
+    let value: T = serde_path_to_error::deserialize(&mut de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.inner();
+        json_error(inner, (path != ".").then_some(path))
+    })?;
+    de.end().map_err(|e| json_error(&e, None))?;
+    Ok(value)
+}
+
+fn json_error(e: &serde_json::Error, path: Option<String>) -> WireError {
+    let full = e.to_string();
+    // serde_json appends " at line L column C"; the line goes in its own field.
+    let message = match full.rfind(" at line ") {
+        Some(i) if e.line() > 0 => full[..i].to_owned(),
+        _ => full,
+    };
+    let message = if e.is_eof() && message.is_empty() {
+        "empty document: expected a JSON object".to_owned()
+    } else {
+        message
+    };
+    WireError::Json {
+        line: (e.line() > 0).then_some(e.line()),
+        column: path,
+        message,
+    }
+}
+
+impl TryFrom<&ExperimentDto> for Experiment {
+    type Error = WireError;
+
+    fn try_from(d: &ExperimentDto) -> Result<Self, WireError> {
+        let c = &d.controller;
+        let law_name = match c.law {
+            LawDto::Pd => "pd",
+            LawDto::Pid => "pid",
+            LawDto::Compensated => "compensated",
+        };
+        let ki = match (c.law, c.ki) {
+            (LawDto::Pid, None) => {
+                return Err(field_error("controller.ki", "required for a pid law: the integral gain in N/(m·s)"))
+            }
+            (LawDto::Pid, Some(ki)) => ki,
+            (_, Some(ki)) if ki != 0.0 => {
+                return Err(field_error(
+                    "controller.ki",
+                    format!("expected 0 or omitted for a {law_name} law (it has no integral action), got {ki}"),
+                ))
+            }
+            _ => 0.0,
+        };
+        let law = match c.law {
+            LawDto::Pd => Law::Pd,
+            LawDto::Pid => Law::Pid,
+            LawDto::Compensated => {
+                let need = |v: Option<f64>, f: &str| {
+                    v.ok_or_else(|| {
+                        field_error(
+                            f,
+                            "required for a compensated law: the compensator's force level in N",
+                        )
+                    })
+                };
+                Law::Compensated {
+                    fs_plus_tilde_n: need(c.fs_plus_tilde_n, "controller.fs_plus_tilde_n")?,
+                    fs_minus_tilde_n: need(c.fs_minus_tilde_n, "controller.fs_minus_tilde_n")?,
+                }
+            }
+        };
+        if c.law != LawDto::Compensated {
+            for (f, v) in [
+                ("controller.fs_plus_tilde_n", c.fs_plus_tilde_n),
+                ("controller.fs_minus_tilde_n", c.fs_minus_tilde_n),
+            ] {
+                if v.is_some() {
+                    return Err(field_error(
+                        f,
+                        format!("applies to a compensated law only, not {law_name}"),
+                    ));
+                }
+            }
+        }
+        let implementation = match c.implementation {
+            ImplementationDto::Sampled => {
+                if c.step_s.is_some() {
+                    return Err(field_error(
+                        "controller.step_s",
+                        "applies to the continuous implementation only (a sampled controller updates at rate_hz)",
+                    ));
+                }
+                Implementation::Sampled {
+                    rate_hz: c.rate_hz.ok_or_else(|| {
+                        field_error(
+                            "controller.rate_hz",
+                            "required for a sampled controller: its sampling rate in Hz",
+                        )
+                    })?,
+                    position_filter_samples: c.position_filter_samples.unwrap_or(0.0),
+                    derivative_filter_samples: c.derivative_filter_samples.unwrap_or(0.0),
+                }
+            }
+            ImplementationDto::Continuous => {
+                if c.rate_hz.is_some() {
+                    return Err(field_error(
+                        "controller.rate_hz",
+                        "applies to the sampled implementation only (use step_s for a continuous one)",
+                    ));
+                }
+                for (f, v) in [
+                    (
+                        "controller.position_filter_samples",
+                        c.position_filter_samples,
+                    ),
+                    (
+                        "controller.derivative_filter_samples",
+                        c.derivative_filter_samples,
+                    ),
+                ] {
+                    if v.is_some_and(|n| n != 0.0) {
+                        return Err(field_error(f, "applies to the sampled implementation only"));
+                    }
+                }
+                Implementation::Continuous {
+                    step_s: c
+                        .step_s
+                        .unwrap_or(Implementation::DEFAULT_CONTINUOUS_STEP_S),
+                }
+            }
+        };
+        let controller = ControllerConfig::new(
+            law,
+            Gains {
+                kp: c.kp,
+                kd: c.kd,
+                ki,
+            },
+            implementation,
+            c.force_limit_n,
+        )?;
+        let quantization = match &d.quantization {
+            None => Quantization::NONE,
+            Some(q) => {
+                if c.implementation == ImplementationDto::Sampled && q.velocity_mps != 0.0 {
+                    return Err(field_error(
+                        "quantization.velocity_mps",
+                        "applies to the continuous implementation only (the sampled rig differentiates the \
+                         quantized position): expected 0 or omitted",
+                    ));
+                }
+                let rounding = match q.force_rounding {
+                    RoundingDto::Nearest => Rounding::Nearest,
+                    RoundingDto::Floor => Rounding::Floor,
+                };
+                Quantization::new(q.position_m, q.velocity_mps, q.force_n, rounding)?
+            }
+        };
+        let initial_state = d.initial_state.as_ref().map(|s| InitialState {
+            x_m: s.x_m,
+            v_mps: s.v_mps,
+        });
+        Ok(Experiment::new(
+            d.mass_kg,
+            controller,
+            quantization,
+            initial_state,
+        )?)
+    }
+}
+
+impl From<&Experiment> for ExperimentDto {
+    fn from(e: &Experiment) -> Self {
+        let c = &e.controller;
+        let (law, fs_plus_tilde_n, fs_minus_tilde_n) = match c.law {
+            Law::Pd => (LawDto::Pd, None, None),
+            Law::Pid => (LawDto::Pid, None, None),
+            Law::Compensated {
+                fs_plus_tilde_n,
+                fs_minus_tilde_n,
+            } => (
+                LawDto::Compensated,
+                Some(fs_plus_tilde_n),
+                Some(fs_minus_tilde_n),
+            ),
+        };
+        let (implementation, rate_hz, pf, df, step_s) = match c.implementation {
+            Implementation::Sampled {
+                rate_hz,
+                position_filter_samples,
+                derivative_filter_samples,
+            } => (
+                ImplementationDto::Sampled,
+                Some(rate_hz),
+                Some(position_filter_samples),
+                Some(derivative_filter_samples),
+                None,
+            ),
+            Implementation::Continuous { step_s } => (
+                ImplementationDto::Continuous,
+                None,
+                None,
+                None,
+                Some(step_s),
+            ),
+        };
+        let q = &e.quantization;
+        ExperimentDto {
+            mass_kg: e.mass_kg,
+            controller: ControllerDto {
+                law,
+                implementation,
+                kp: c.gains.kp,
+                kd: c.gains.kd,
+                ki: Some(c.gains.ki),
+                rate_hz,
+                position_filter_samples: pf,
+                derivative_filter_samples: df,
+                force_limit_n: c.force_limit_n,
+                fs_plus_tilde_n,
+                fs_minus_tilde_n,
+                step_s,
+            },
+            quantization: Some(QuantizationDto {
+                position_m: q.position_m,
+                velocity_mps: q.velocity_mps,
+                force_n: q.force_n,
+                force_rounding: match q.force_rounding {
+                    Rounding::Nearest => RoundingDto::Nearest,
+                    Rounding::Floor => RoundingDto::Floor,
+                },
+            }),
+            initial_state: e.initial_state.map(|s| InitialStateDto {
+                x_m: s.x_m,
+                v_mps: s.v_mps,
+            }),
+        }
+    }
+}
+
+/// Parses and validates experiment metadata. Errors name the JSON field
+/// (`controller.kp`) and, for syntax and type errors, the line.
+pub fn parse_experiment_json(text: &str) -> Result<Experiment, WireError> {
+    let dto: ExperimentDto = from_json(text)?;
+    Experiment::try_from(&dto)
+}
+
+/// The experiment as SPEC §6's JSON, every setting explicit (`ki` is 0 for
+/// PD laws, resolutions of 0 mean none); parses back to the same value.
+pub fn experiment_to_json(e: &Experiment) -> serde_json::Value {
+    serde_json::to_value(ExperimentDto::from(e)).expect("plain data serializes")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    const TABLE_4_10: &str = r#"{
+      "mass_kg": 1.375,
+      "controller": { "law": "pid", "implementation": "sampled",
+                      "kp": 20.0, "kd": 0.5, "ki": 40.0,
+                      "rate_hz": 200.0, "position_filter_samples": 0,
+                      "derivative_filter_samples": 0, "force_limit_n": 7.6 },
+      "quantization": { "position_m": 0.000245, "force_n": 0.0037, "force_rounding": "floor" },
+      "initial_state": { "x_m": 0.3, "v_mps": 0.0 }
+    }"#;
+
+    fn err(v: serde_json::Value) -> WireError {
+        parse_experiment_json(&v.to_string()).unwrap_err()
+    }
+
+    fn base() -> serde_json::Value {
+        serde_json::from_str(TABLE_4_10).unwrap()
+    }
+
+    #[test]
+    fn spec_example_parses_and_round_trips() {
+        let e = parse_experiment_json(TABLE_4_10).unwrap();
+        assert_eq!(e.mass_kg, 1.375);
+        assert_eq!(e.controller.law, Law::Pid);
+        assert_eq!(
+            e.controller.gains,
+            Gains {
+                kp: 20.0,
+                kd: 0.5,
+                ki: 40.0
+            }
+        );
+        assert_eq!(
+            e.controller.implementation,
+            Implementation::Sampled {
+                rate_hz: 200.0,
+                position_filter_samples: 0.0,
+                derivative_filter_samples: 0.0
+            }
+        );
+        assert_eq!(e.controller.force_limit_n, Some(7.6));
+        assert_eq!(e.quantization, Quantization::RIG);
+        assert_eq!(
+            e.initial_state,
+            Some(InitialState {
+                x_m: 0.3,
+                v_mps: 0.0
+            })
+        );
+        let back = parse_experiment_json(&experiment_to_json(&e).to_string()).unwrap();
+        assert_eq!(back, e);
+    }
+
+    #[test]
+    fn defaults() {
+        let e = parse_experiment_json(
+            r#"{"mass_kg": 1.0, "controller": {"law": "pd", "implementation": "continuous", "kp": 20, "kd": 0.5}}"#,
+        )
+        .unwrap();
+        assert_eq!(e.controller.gains.ki, 0.0);
+        assert_eq!(
+            e.controller.implementation,
+            Implementation::Continuous {
+                step_s: Implementation::DEFAULT_CONTINUOUS_STEP_S
+            }
+        );
+        assert_eq!(e.controller.force_limit_n, None);
+        assert_eq!(e.quantization, Quantization::NONE);
+        assert_eq!(e.initial_state, None);
+        let e = parse_experiment_json(
+            r#"{"mass_kg": 1.0, "controller": {"law": "compensated", "implementation": "sampled", "kp": 20, "kd": 0.5,
+                "rate_hz": 200, "fs_plus_tilde_n": 2.0, "fs_minus_tilde_n": -2.0},
+                "quantization": {"position_m": 0.00025, "velocity_mps": 0}, "initial_state": {"x_m": 0.3}}"#,
+        )
+        .unwrap();
+        assert_eq!(
+            e.controller.law,
+            Law::Compensated {
+                fs_plus_tilde_n: 2.0,
+                fs_minus_tilde_n: -2.0
+            }
+        );
+        assert_eq!(e.quantization.force_rounding, Rounding::Nearest);
+        assert_eq!(e.initial_state.unwrap().v_mps, 0.0);
+        let back = parse_experiment_json(&experiment_to_json(&e).to_string()).unwrap();
+        assert_eq!(back, e);
+    }
+
+    #[test]
+    fn unknown_fields_name_their_path() {
+        let mut v = base();
+        v["controller"]["force_limit"] = json!(7.6);
+        let e = err(v);
+        assert!(e.to_string().contains("unknown field `force_limit`"), "{e}");
+        assert!(e.column().unwrap().starts_with("controller"), "{e}");
+        let mut v = base();
+        v["colour"] = json!("red");
+        assert!(err(v).to_string().contains("unknown field `colour`"));
+    }
+
+    #[test]
+    fn wrong_law_and_types() {
+        let mut v = base();
+        v["controller"]["law"] = json!("pi");
+        let e = err(v);
+        assert_eq!(e.column(), Some("controller.law"), "{e}");
+        assert!(e.to_string().contains("unknown variant `pi`"), "{e}");
+        let mut v = base();
+        v["controller"]["kp"] = json!("20");
+        let e = err(v);
+        assert_eq!(e.column(), Some("controller.kp"), "{e}");
+        let mut v = base();
+        v["quantization"]["force_rounding"] = json!("up");
+        assert_eq!(err(v).column(), Some("quantization.force_rounding"));
+        let e = parse_experiment_json("{\n  \"mass_kg\": 1.0,\n  \"controller\": }").unwrap_err();
+        assert_eq!(e.line(), Some(3), "{e}");
+        assert!(parse_experiment_json("").is_err());
+        assert!(parse_experiment_json(&format!("{TABLE_4_10} {{}}"))
+            .unwrap_err()
+            .to_string()
+            .contains("trailing"));
+    }
+
+    #[test]
+    fn settings_the_controller_would_ignore_are_errors() {
+        let mut v = base();
+        v["controller"].as_object_mut().unwrap().remove("ki");
+        assert_eq!(err(v).column(), Some("controller.ki"));
+        let mut v = base();
+        v["controller"]["law"] = json!("pd");
+        let e = err(v);
+        assert_eq!(e.column(), Some("controller.ki"));
+        assert!(e.to_string().contains("no integral action"), "{e}");
+        let mut v = base();
+        v["controller"].as_object_mut().unwrap().remove("rate_hz");
+        assert_eq!(err(v).column(), Some("controller.rate_hz"));
+        let mut v = base();
+        v["controller"]["implementation"] = json!("continuous");
+        assert_eq!(err(v).column(), Some("controller.rate_hz"));
+        let mut v = base();
+        v["controller"]["step_s"] = json!(1e-4);
+        assert_eq!(err(v).column(), Some("controller.step_s"));
+        let mut v = base();
+        v["quantization"]["velocity_mps"] = json!(0.01);
+        assert_eq!(err(v).column(), Some("quantization.velocity_mps"));
+        let mut v = base();
+        v["controller"]["law"] = json!("compensated");
+        v["controller"]["ki"] = json!(0);
+        v["controller"]["fs_plus_tilde_n"] = json!(2.0);
+        assert_eq!(err(v).column(), Some("controller.fs_minus_tilde_n"));
+        let mut v = base();
+        v["controller"]["fs_plus_tilde_n"] = json!(2.0);
+        assert_eq!(err(v).column(), Some("controller.fs_plus_tilde_n"));
+    }
+
+    #[test]
+    fn physics_errors_name_the_field() {
+        let mut v = base();
+        v["controller"]["kp"] = json!(1e9);
+        let e = err(v);
+        assert_eq!(e.column(), Some("controller.kp"));
+        assert!(e.to_string().contains("(0, 1e6]"), "{e}");
+        let mut v = base();
+        v["mass_kg"] = json!(-1.0);
+        assert_eq!(err(v).column(), Some("mass_kg"));
+        let mut v = base();
+        v["controller"]["ki"] = json!(0.0);
+        assert_eq!(err(v).column(), Some("controller.ki"));
+        let mut v = base();
+        v["quantization"]["position_m"] = json!(-0.1);
+        assert_eq!(err(v).column(), Some("quantization.position_m"));
+        let mut v = base();
+        v["controller"]["force_limit_n"] = json!(0.0);
+        assert_eq!(err(v).column(), Some("controller.force_limit_n"));
+        let mut v = base();
+        v["initial_state"]["x_m"] = json!(1e6);
+        assert_eq!(err(v).column(), Some("initial_state.x_m"));
+    }
+}

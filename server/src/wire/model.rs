@@ -1,0 +1,196 @@
+//! Friction model JSON (SPEC §6; the field names are a contract) ⇄
+//! [`identify::friction::FrictionModel`].
+
+use identify::friction::{Direction, Family, FrictionModel, SlipCurve};
+use serde::{Deserialize, Serialize};
+
+use super::experiment::from_json;
+use super::WireError;
+
+/// `family`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FamilyDto {
+    Coulomb,
+    Stiction,
+    Exponential,
+}
+
+impl From<FamilyDto> for Family {
+    fn from(f: FamilyDto) -> Self {
+        match f {
+            FamilyDto::Coulomb => Family::Coulomb,
+            FamilyDto::Stiction => Family::Stiction,
+            FamilyDto::Exponential => Family::Exponential,
+        }
+    }
+}
+
+impl From<Family> for FamilyDto {
+    fn from(f: Family) -> Self {
+        match f {
+            Family::Coulomb => FamilyDto::Coulomb,
+            Family::Stiction => FamilyDto::Stiction,
+            Family::Exponential => FamilyDto::Exponential,
+        }
+    }
+}
+
+/// `slip_plus` / `slip_minus`: eq. 4.9, `Fd(w) = f0 - df (1 - exp(-w/v0)) + b w`.
+/// `df_n` and `v0_mps` may be omitted (0) for coulomb and stiction.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SlipCurveDto {
+    pub f0_n: f64,
+    #[serde(default)]
+    pub df_n: f64,
+    #[serde(default)]
+    pub v0_mps: f64,
+    pub b_nspm: f64,
+}
+
+/// The model document. `alpha_mps` is required: it changes the physics
+/// (SPEC §2), so a model is never read without it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrictionModelDto {
+    pub family: FamilyDto,
+    pub fs_plus_n: f64,
+    pub fs_minus_n: f64,
+    pub alpha_mps: f64,
+    pub slip_plus: SlipCurveDto,
+    pub slip_minus: SlipCurveDto,
+}
+
+impl TryFrom<&FrictionModelDto> for FrictionModel {
+    type Error = WireError;
+
+    fn try_from(d: &FrictionModelDto) -> Result<Self, WireError> {
+        let curve = |dir, c: &SlipCurveDto| SlipCurve::new(dir, c.f0_n, c.df_n, c.v0_mps, c.b_nspm);
+        Ok(FrictionModel::new(
+            d.family.into(),
+            d.fs_plus_n,
+            d.fs_minus_n,
+            d.alpha_mps,
+            curve(Direction::Positive, &d.slip_plus)?,
+            curve(Direction::Negative, &d.slip_minus)?,
+        )?)
+    }
+}
+
+impl From<&FrictionModel> for FrictionModelDto {
+    fn from(m: &FrictionModel) -> Self {
+        let curve = |c: &SlipCurve| SlipCurveDto {
+            f0_n: c.f0_n,
+            df_n: c.df_n,
+            v0_mps: c.v0_mps,
+            b_nspm: c.b_nspm,
+        };
+        FrictionModelDto {
+            family: m.family().into(),
+            fs_plus_n: m.fs_plus_n(),
+            fs_minus_n: m.fs_minus_n(),
+            alpha_mps: m.alpha_mps(),
+            slip_plus: curve(m.slip_plus()),
+            slip_minus: curve(m.slip_minus()),
+        }
+    }
+}
+
+/// Parses and validates a friction model; errors name the field
+/// (`slip_minus.v0_mps`) and what was expected.
+pub fn parse_model_json(text: &str) -> Result<FrictionModel, WireError> {
+    let dto: FrictionModelDto = from_json(text)?;
+    FrictionModel::try_from(&dto)
+}
+
+/// The model as SPEC §6's JSON, all fields explicit, full precision.
+pub fn model_to_json(m: &FrictionModel) -> serde_json::Value {
+    serde_json::to_value(FrictionModelDto::from(m)).expect("plain data serializes")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    fn spec() -> serde_json::Value {
+        json!({
+          "family": "stiction",
+          "fs_plus_n": 1.744, "fs_minus_n": -1.439, "alpha_mps": 0.01,
+          "slip_plus":  { "f0_n": 1.69,  "df_n": 0.0, "v0_mps": 0.1,  "b_nspm": 20.0 },
+          "slip_minus": { "f0_n": -1.39, "df_n": 0.0, "v0_mps": -0.1, "b_nspm": 3.0 }
+        })
+    }
+
+    fn err(v: serde_json::Value) -> WireError {
+        parse_model_json(&v.to_string()).unwrap_err()
+    }
+
+    #[test]
+    fn spec_example_parses_and_round_trips() {
+        let m = parse_model_json(&spec().to_string()).unwrap();
+        assert_eq!(m.family(), Family::Stiction);
+        assert_eq!(
+            (m.fs_plus_n(), m.fs_minus_n(), m.alpha_mps()),
+            (1.744, -1.439, 0.01)
+        );
+        assert_eq!(m.slip_minus().b_nspm, 3.0);
+        let v = model_to_json(&m);
+        assert_eq!(v, spec());
+        assert_eq!(parse_model_json(&v.to_string()).unwrap(), m);
+        let e = FrictionModel::exponential(1.744, -1.439, 0.872, -0.719, 0.1, -0.1, 0.5, 0.5, 0.0)
+            .unwrap();
+        assert_eq!(parse_model_json(&model_to_json(&e).to_string()).unwrap(), e);
+    }
+
+    #[test]
+    fn coulomb_may_omit_the_drop() {
+        let m = parse_model_json(
+            r#"{"family": "coulomb", "fs_plus_n": 1.744, "fs_minus_n": -1.439, "alpha_mps": 0,
+                "slip_plus": {"f0_n": 1.744, "b_nspm": 0.5}, "slip_minus": {"f0_n": -1.439, "b_nspm": 0.5}}"#,
+        )
+        .unwrap();
+        assert_eq!(m.family(), Family::Coulomb);
+    }
+
+    #[test]
+    fn wrong_family_unknown_and_missing_fields() {
+        let mut v = spec();
+        v["family"] = json!("viscous");
+        let e = err(v);
+        assert_eq!(e.column(), Some("family"));
+        assert!(e.to_string().contains("unknown variant `viscous`"), "{e}");
+        let mut v = spec();
+        v["slip_plus"]["fk_n"] = json!(1.0);
+        assert!(err(v).to_string().contains("unknown field `fk_n`"));
+        let mut v = spec();
+        v.as_object_mut().unwrap().remove("alpha_mps");
+        assert!(err(v).to_string().contains("missing field `alpha_mps`"));
+    }
+
+    #[test]
+    fn wrong_signs_name_the_field() {
+        let mut v = spec();
+        v["slip_minus"]["f0_n"] = json!(1.39);
+        let e = err(v);
+        assert_eq!(e.column(), Some("slip_minus.f0_n"), "{e}");
+        assert!(e.to_string().contains("expected < 0"), "{e}");
+        let mut v = spec();
+        v["fs_minus_n"] = json!(1.439);
+        assert_eq!(err(v).column(), Some("fs_minus_n"));
+        let mut v = spec();
+        v["slip_plus"]["v0_mps"] = json!(-0.1);
+        assert_eq!(err(v).column(), Some("slip_plus.v0_mps"));
+        let mut v = spec();
+        v["slip_plus"]["b_nspm"] = json!(-1.0);
+        assert_eq!(err(v).column(), Some("slip_plus.b_nspm"));
+        let mut v = spec();
+        v["alpha_mps"] = json!(-0.01);
+        assert_eq!(err(v).column(), Some("alpha_mps"));
+        // A stiction level above the static level.
+        let mut v = spec();
+        v["slip_plus"]["f0_n"] = json!(1.8);
+        assert_eq!(err(v).column(), Some("slip_plus.f0_n"));
+    }
+}
