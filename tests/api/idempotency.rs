@@ -17,16 +17,27 @@ async fn retries_with_an_idempotency_key_replay_the_first_response() {
         let api = api.clone();
         let path = path.clone();
         async move {
-            let r = api.post_csv(&path, &body).header("idempotency-key", key).send().await.unwrap();
+            let r = api
+                .post_csv(&path, &body)
+                .header("idempotency-key", key)
+                .send()
+                .await
+                .unwrap();
             let status = r.status().as_u16();
-            let loc = r.headers().get("location").map(|v| v.to_str().unwrap().to_string());
+            let loc = r
+                .headers()
+                .get("location")
+                .map(|v| v.to_str().unwrap().to_string());
             (status, loc, r.json::<Value>().await.unwrap())
         }
     };
     let first = send("k-1", table_3_1()).await;
     let again = send("k-1", table_3_1()).await;
     assert_eq!(first.0, 201);
-    assert_eq!(first, again, "same status, Location and body: the same dataset");
+    assert_eq!(
+        first, again,
+        "same status, Location and body: the same dataset"
+    );
     let fresh = send("k-2", table_3_1()).await;
     assert_ne!(fresh.2["id"], first.2["id"], "a new key is a new upload");
     // Same key, different body: 422.
@@ -38,7 +49,12 @@ async fn retries_with_an_idempotency_key_replay_the_first_response() {
     assert_eq!(bad1.0, 422);
     assert_eq!(bad1.2["errors"], bad2.2["errors"]);
     // Keys are per lab: the other lab's key k-1 is its own.
-    let r = other.post_csv(&path, &table_3_1()).header("idempotency-key", "k-1").send().await.unwrap();
+    let r = other
+        .post_csv(&path, &table_3_1())
+        .header("idempotency-key", "k-1")
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 404, "and lab B still cannot reach lab A's rig");
 
     // Traces and fits too.
@@ -62,16 +78,32 @@ async fn retries_with_an_idempotency_key_replay_the_first_response() {
         .unwrap();
     assert_eq!(t1, t2);
     let body = json!({"trace_id": t1["id"], "family": "coulomb", "seed": 3});
-    let f1 = api.post_json("/v1/fits", &body).header("idempotency-key", "f-1").send().await.unwrap();
+    let f1 = api
+        .post_json("/v1/fits", &body)
+        .header("idempotency-key", "f-1")
+        .send()
+        .await
+        .unwrap();
     assert_eq!(f1.status(), 202);
     let f1: Value = f1.json().await.unwrap();
-    let f2 = api.post_json("/v1/fits", &body).header("idempotency-key", "f-1").send().await.unwrap();
+    let f2 = api
+        .post_json("/v1/fits", &body)
+        .header("idempotency-key", "f-1")
+        .send()
+        .await
+        .unwrap();
     assert_eq!(f2.status(), 202, "the original status");
-    assert_eq!(f2.headers()["location"], format!("/v1/fits/{}", f1["id"].as_str().unwrap()).as_str());
+    assert_eq!(
+        f2.headers()["location"],
+        format!("/v1/fits/{}", f1["id"].as_str().unwrap()).as_str()
+    );
     let f2: Value = f2.json().await.unwrap();
     assert_eq!(f1, f2, "no second job");
     let f3 = api
-        .post_json("/v1/fits", &json!({"trace_id": t1["id"], "family": "stiction"}))
+        .post_json(
+            "/v1/fits",
+            &json!({"trace_id": t1["id"], "family": "stiction"}),
+        )
         .header("idempotency-key", "f-1")
         .send()
         .await

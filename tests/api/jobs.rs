@@ -27,27 +27,54 @@ async fn cancel_reaches_the_running_search_and_a_queued_fit() {
     let running_id = running["id"].as_str().unwrap();
     let queued = api.create_fit(&long_fit_body(&trace)).await;
     let queued_id = queued["id"].as_str().unwrap();
-    api.wait_fit(running_id, Duration::from_secs(30), |f| f["status"] == "running").await;
+    api.wait_fit(running_id, Duration::from_secs(30), |f| {
+        f["status"] == "running"
+    })
+    .await;
 
     // The queued one (one worker, busy) is cancelled at once.
-    let r = api.post(&format!("/v1/fits/{queued_id}/cancel")).send().await.unwrap();
+    let r = api
+        .post(&format!("/v1/fits/{queued_id}/cancel"))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 202);
     assert_eq!(api.fit(queued_id).await["status"], "cancelled");
 
     // The running one stops at its next poll of the flag; the SSE stream ends with it.
-    let events = api.get(&format!("/v1/fits/{running_id}/events")).send().await.unwrap();
+    let events = api
+        .get(&format!("/v1/fits/{running_id}/events"))
+        .send()
+        .await
+        .unwrap();
     let started = Instant::now();
-    let r = api.post(&format!("/v1/fits/{running_id}/cancel")).send().await.unwrap();
+    let r = api
+        .post(&format!("/v1/fits/{running_id}/cancel"))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 202);
     let events = read_sse(events, Duration::from_secs(30)).await;
     let (kind, last) = events.last().unwrap();
-    assert_eq!((kind.as_str(), last["status"].as_str()), ("status", Some("cancelled")), "{events:?}");
-    assert!(started.elapsed() < Duration::from_secs(10), "cancel took {:?}", started.elapsed());
+    assert_eq!(
+        (kind.as_str(), last["status"].as_str()),
+        ("status", Some("cancelled")),
+        "{events:?}"
+    );
+    assert!(
+        started.elapsed() < Duration::from_secs(10),
+        "cancel took {:?}",
+        started.elapsed()
+    );
     let f = api.fit(running_id).await;
     assert_eq!(f["status"], "cancelled");
     assert!(f["model_id"].is_null());
     // Cancelling a finished fit changes nothing.
-    let r = api.post(&format!("/v1/fits/{running_id}/cancel")).send().await.unwrap();
+    let r = api
+        .post(&format!("/v1/fits/{running_id}/cancel"))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 200);
 }
 
@@ -60,7 +87,13 @@ async fn a_fit_over_its_time_budget_fails_with_that_reason() {
     let mut body = long_fit_body(&trace);
     body["options"]["time_budget_s"] = json!(0.2);
     let fit = api.create_fit(&body).await;
-    let f = api.wait_fit(fit["id"].as_str().unwrap(), Duration::from_secs(30), is_final).await;
+    let f = api
+        .wait_fit(
+            fit["id"].as_str().unwrap(),
+            Duration::from_secs(30),
+            is_final,
+        )
+        .await;
     assert_eq!(f["status"], "failed", "{f}");
     assert_eq!(f["failure_reason"], "time budget exceeded");
 }
@@ -79,40 +112,80 @@ async fn a_server_killed_mid_fit_loses_nothing_and_the_job_completes_after_its_l
                       "options": {"max_evaluations": 1_000_000}});
     let fit = api.create_fit(&body).await;
     let id = fit["id"].as_str().unwrap().to_string();
-    api.wait_fit(&id, Duration::from_secs(30), |f| f["status"] == "running" && f["progress"]["evaluations"].as_i64() > Some(0))
-        .await;
+    api.wait_fit(&id, Duration::from_secs(30), |f| {
+        f["status"] == "running" && f["progress"]["evaluations"].as_i64() > Some(0)
+    })
+    .await;
     server.kill();
 
     let server = Server::start(&db, &lease);
-    let api = Api { base: server.base.clone(), ..api };
+    let api = Api {
+        base: server.base.clone(),
+        ..api
+    };
     let f = api.wait_fit(&id, Duration::from_secs(240), is_final).await;
     assert_eq!(f["status"], "succeeded", "{f}\n{}", server.log_text());
-    assert_eq!(f["attempts"], 2, "re-claimed once after the lease expired: {f}");
+    assert_eq!(
+        f["attempts"], 2,
+        "re-claimed once after the lease expired: {f}"
+    );
     // Nothing lost: the uploads and the model are all there.
-    let t: Value = api.get(&format!("/v1/rigs/{rig}/traces/{}", tr["id"].as_str().unwrap())).send().await.unwrap().json().await.unwrap();
+    let t: Value = api
+        .get(&format!(
+            "/v1/rigs/{rig}/traces/{}",
+            tr["id"].as_str().unwrap()
+        ))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(t["rows"], tr["rows"]);
     assert_eq!(t["analysis"], tr["analysis"]);
-    let m = api.get(&format!("/v1/models/{}", f["model_id"].as_str().unwrap())).send().await.unwrap();
+    let m = api
+        .get(&format!("/v1/models/{}", f["model_id"].as_str().unwrap()))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(m.status(), 200);
 }
 
 #[tokio::test]
 async fn sigterm_requeues_a_running_fit_and_the_next_start_completes_it() {
     let db = Db::sqlite();
-    let mut server = Server::start(&db, &["--shutdown-grace-s", "0", "--poll-interval-ms", "100"]);
+    let mut server = Server::start(
+        &db,
+        &["--shutdown-grace-s", "0", "--poll-interval-ms", "100"],
+    );
     let api = Api::new(&server, &token(&db, "lab"));
     let trace = setup_long(&api).await;
     let fit = api.create_fit(&long_fit_body(&trace)).await;
     let id = fit["id"].as_str().unwrap().to_string();
-    api.wait_fit(&id, Duration::from_secs(30), |f| f["status"] == "running").await;
+    api.wait_fit(&id, Duration::from_secs(30), |f| f["status"] == "running")
+        .await;
     let status = server.terminate(Duration::from_secs(30));
-    assert!(status.success(), "clean exit on SIGTERM: {status:?}\n{}", server.log_text());
-    assert!(server.log_text().contains("requeued"), "{}", server.log_text());
+    assert!(
+        status.success(),
+        "clean exit on SIGTERM: {status:?}\n{}",
+        server.log_text()
+    );
+    assert!(
+        server.log_text().contains("requeued"),
+        "{}",
+        server.log_text()
+    );
 
     // Restarted (no lease to wait for: it was released), the fit runs again to the end.
     let server = Server::start(&db, &["--poll-interval-ms", "100"]);
-    let api = Api { base: server.base.clone(), ..api };
+    let api = Api {
+        base: server.base.clone(),
+        ..api
+    };
     let f = api.wait_fit(&id, Duration::from_secs(240), is_final).await;
     assert_eq!(f["status"], "succeeded", "{f}");
-    assert_eq!(f["attempts"], 1, "a release does not count as a failed attempt: {f}");
+    assert_eq!(
+        f["attempts"], 1,
+        "a release does not count as a failed attempt: {f}"
+    );
 }

@@ -13,7 +13,8 @@ use serde_json::{json, Value};
 pub const BIN: &str = env!("CARGO_BIN_EXE_stickslip");
 
 pub fn pg_base_url() -> String {
-    std::env::var("STICKSLIP_TEST_PG").unwrap_or_else(|_| "postgres://postgres@127.0.0.1:5432/test".into())
+    std::env::var("STICKSLIP_TEST_PG")
+        .unwrap_or_else(|_| "postgres://postgres@127.0.0.1:5432/test".into())
 }
 
 /// A database for one test: a temp SQLite file, or a fresh PostgreSQL schema
@@ -28,7 +29,11 @@ impl Db {
     pub fn sqlite() -> Db {
         let dir = tempfile::tempdir().unwrap();
         let url = format!("sqlite://{}", dir.path().join("stickslip.sqlite").display());
-        Db { url, dir, pg_schema: None }
+        Db {
+            url,
+            dir,
+            pg_schema: None,
+        }
     }
 
     pub async fn postgres() -> Db {
@@ -37,11 +42,18 @@ impl Db {
             panic!("PostgreSQL is not reachable at {base} ({e}); start it (see .ci/run) — these tests never skip")
         });
         let schema = format!("api_t_{}", uuid::Uuid::new_v4().simple());
-        sqlx::query(&format!("CREATE SCHEMA {schema}")).execute(&admin).await.unwrap();
+        sqlx::query(&format!("CREATE SCHEMA {schema}"))
+            .execute(&admin)
+            .await
+            .unwrap();
         admin.close().await;
         let sep = if base.contains('?') { '&' } else { '?' };
         let url = format!("{base}{sep}options=-c%20search_path%3D{schema}");
-        Db { url, dir: tempfile::tempdir().unwrap(), pg_schema: Some(schema) }
+        Db {
+            url,
+            dir: tempfile::tempdir().unwrap(),
+            pg_schema: Some(schema),
+        }
     }
 }
 
@@ -72,11 +84,26 @@ impl Server {
     }
 
     fn start_n(db: &Db, extra: &[&str], n: usize) -> Server {
-        let log = db.dir.path().join(format!("server-{}-{n}.log", std::process::id()));
-        let log = if log.exists() { return Self::start_n(db, extra, n + 1) } else { log };
+        let log = db
+            .dir
+            .path()
+            .join(format!("server-{}-{n}.log", std::process::id()));
+        let log = if log.exists() {
+            return Self::start_n(db, extra, n + 1);
+        } else {
+            log
+        };
         let mut child = Command::new(BIN)
             .current_dir(db.dir.path())
-            .args(["serve", "--bind", "127.0.0.1:0", "--database-url", &db.url, "--log-format", "text"])
+            .args([
+                "serve",
+                "--bind",
+                "127.0.0.1:0",
+                "--database-url",
+                &db.url,
+                "--log-format",
+                "text",
+            ])
             .args(extra)
             .env("RUST_LOG", "info,sqlx=warn")
             .stdout(Stdio::piped())
@@ -96,7 +123,10 @@ impl Server {
             Ok(b) => b,
             Err(_) => {
                 let _ = child.kill();
-                panic!("server did not report its address; log:\n{}", std::fs::read_to_string(&log).unwrap_or_default())
+                panic!(
+                    "server did not report its address; log:\n{}",
+                    std::fs::read_to_string(&log).unwrap_or_default()
+                )
             }
         };
         Server { child, base, log }
@@ -118,13 +148,20 @@ impl Server {
 
     /// SIGTERM, then waits (bounded) for the exit.
     pub fn terminate(&mut self, within: Duration) -> std::process::ExitStatus {
-        Command::new("kill").arg("-TERM").arg(self.pid().to_string()).status().unwrap();
+        Command::new("kill")
+            .arg("-TERM")
+            .arg(self.pid().to_string())
+            .status()
+            .unwrap();
         let start = Instant::now();
         loop {
             if let Some(st) = self.child.try_wait().unwrap() {
                 return st;
             }
-            assert!(start.elapsed() < within, "server did not exit within {within:?} of SIGTERM");
+            assert!(
+                start.elapsed() < within,
+                "server did not exit within {within:?} of SIGTERM"
+            );
             std::thread::sleep(Duration::from_millis(20));
         }
     }
@@ -148,15 +185,25 @@ pub fn token(db: &Db, lab: &str) -> String {
         .args(["token", "create", "--lab", lab, "--database-url", &db.url])
         .output()
         .unwrap();
-    assert!(out.status.success(), "token create failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "token create failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let stdout = String::from_utf8(out.stdout).unwrap();
     let last = stdout.lines().last().expect("a line").trim().to_string();
-    assert!(last.starts_with("sst_") && last.len() == 68, "token line: {last:?}");
+    assert!(
+        last.starts_with("sst_") && last.len() == 68,
+        "token line: {last:?}"
+    );
     last
 }
 
 pub fn client() -> reqwest::Client {
-    reqwest::Client::builder().timeout(Duration::from_secs(60)).build().unwrap()
+    reqwest::Client::builder()
+        .timeout(Duration::from_secs(60))
+        .build()
+        .unwrap()
 }
 
 /// The lab's API, with its token.
@@ -169,7 +216,11 @@ pub struct Api {
 
 impl Api {
     pub fn new(server: &Server, token: &str) -> Api {
-        Api { http: client(), base: server.base.clone(), token: token.to_string() }
+        Api {
+            http: client(),
+            base: server.base.clone(),
+            token: token.to_string(),
+        }
     }
     pub fn url(&self, path: &str) -> String {
         format!("{}{}", self.base, path)
@@ -184,16 +235,29 @@ impl Api {
         self.post(path).json(body)
     }
     pub fn post_csv(&self, path: &str, csv: &str) -> reqwest::RequestBuilder {
-        self.post(path).header("content-type", "text/csv").body(csv.to_string())
+        self.post(path)
+            .header("content-type", "text/csv")
+            .body(csv.to_string())
     }
 
     pub async fn create_rig(&self) -> String {
-        let r = self.post_json("/v1/rigs", &rig_body()).send().await.unwrap();
+        let r = self
+            .post_json("/v1/rigs", &rig_body())
+            .send()
+            .await
+            .unwrap();
         assert_eq!(r.status(), 201);
-        r.json::<Value>().await.unwrap()["id"].as_str().unwrap().to_string()
+        r.json::<Value>().await.unwrap()["id"]
+            .as_str()
+            .unwrap()
+            .to_string()
     }
     pub async fn upload_limits(&self, rig: &str) -> Value {
-        let r = self.post_csv(&format!("/v1/rigs/{rig}/sticking-limits"), &table_3_1()).send().await.unwrap();
+        let r = self
+            .post_csv(&format!("/v1/rigs/{rig}/sticking-limits"), &table_3_1())
+            .send()
+            .await
+            .unwrap();
         assert_eq!(r.status(), 201);
         r.json().await.unwrap()
     }
@@ -212,10 +276,16 @@ impl Api {
     pub async fn create_fit(&self, body: &Value) -> Value {
         let r = self.post_json("/v1/fits", body).send().await.unwrap();
         let status = r.status();
-        let loc = r.headers().get("location").map(|v| v.to_str().unwrap().to_string());
+        let loc = r
+            .headers()
+            .get("location")
+            .map(|v| v.to_str().unwrap().to_string());
         let body: Value = r.json().await.unwrap();
         assert_eq!(status, 202, "{body}");
-        assert_eq!(loc.as_deref(), Some(format!("/v1/fits/{}", body["id"].as_str().unwrap()).as_str()));
+        assert_eq!(
+            loc.as_deref(),
+            Some(format!("/v1/fits/{}", body["id"].as_str().unwrap()).as_str())
+        );
         body
     }
     pub async fn fit(&self, id: &str) -> Value {
@@ -224,33 +294,49 @@ impl Api {
         r.json().await.unwrap()
     }
     /// Polls the fit until `pred` holds (bounded).
-    pub async fn wait_fit(&self, id: &str, within: Duration, pred: impl Fn(&Value) -> bool) -> Value {
+    pub async fn wait_fit(
+        &self,
+        id: &str,
+        within: Duration,
+        pred: impl Fn(&Value) -> bool,
+    ) -> Value {
         let start = Instant::now();
         loop {
             let f = self.fit(id).await;
             if pred(&f) {
                 return f;
             }
-            assert!(start.elapsed() < within, "fit {id} did not reach the expected state within {within:?}: {f}");
+            assert!(
+                start.elapsed() < within,
+                "fit {id} did not reach the expected state within {within:?}: {f}"
+            );
             tokio::time::sleep(Duration::from_millis(25)).await;
         }
     }
 }
 
 pub fn is_final(f: &Value) -> bool {
-    matches!(f["status"].as_str(), Some("succeeded" | "failed" | "cancelled"))
+    matches!(
+        f["status"].as_str(),
+        Some("succeeded" | "failed" | "cancelled")
+    )
 }
 
 /// Reads a whole SSE stream (bounded): `(event, data)` pairs.
 pub async fn read_sse(resp: reqwest::Response, within: Duration) -> Vec<(String, Value)> {
     assert_eq!(resp.status(), 200);
-    assert!(resp.headers()["content-type"].to_str().unwrap().starts_with("text/event-stream"));
+    assert!(resp.headers()["content-type"]
+        .to_str()
+        .unwrap()
+        .starts_with("text/event-stream"));
     let mut stream = resp.bytes_stream();
     let mut buf = String::new();
     let mut events = Vec::new();
     let deadline = tokio::time::Instant::now() + within;
     loop {
-        let chunk = tokio::time::timeout_at(deadline, stream.next()).await.expect("SSE stream did not end in time");
+        let chunk = tokio::time::timeout_at(deadline, stream.next())
+            .await
+            .expect("SSE stream did not end in time");
         let Some(chunk) = chunk else { break };
         buf.push_str(&String::from_utf8_lossy(&chunk.unwrap()));
         while let Some(i) = buf.find("\n\n") {
@@ -265,7 +351,10 @@ pub async fn read_sse(resp: reqwest::Response, within: Duration) -> Vec<(String,
                 }
             }
             if !data.is_empty() {
-                events.push((event, serde_json::from_str(&data).unwrap_or(Value::String(data))));
+                events.push((
+                    event,
+                    serde_json::from_str(&data).unwrap_or(Value::String(data)),
+                ));
             }
         }
     }
@@ -303,10 +392,26 @@ pub fn synthetic_trace(duration_s: f64, log_hz: f64) -> String {
     doc["initial_state"] = json!({"x_m": 0.3, "v_mps": 0.0});
     let exp = stickslip_server::wire::parse_experiment_json(&doc.to_string()).unwrap();
     let model = FrictionModel::stiction(1.744, -1.439, 1.69, -1.39, 20.0, 3.0, 0.01).unwrap();
-    let tr = rig_trace(&model, &exp, &LoggerOptions { duration_s, log_hz, noise_m: 0.0, skip_s: 0.0, seed: 7 }).unwrap();
+    let tr = rig_trace(
+        &model,
+        &exp,
+        &LoggerOptions {
+            duration_s,
+            log_hz,
+            noise_m: 0.0,
+            skip_s: 0.0,
+            seed: 7,
+        },
+    )
+    .unwrap();
     let mut s = String::from("t,x,u\n");
     for i in 0..tr.len() {
-        s.push_str(&format!("{},{},{}\n", tr.t_s()[i], tr.x_m()[i], tr.u_n()[i]));
+        s.push_str(&format!(
+            "{},{},{}\n",
+            tr.t_s()[i],
+            tr.x_m()[i],
+            tr.u_n()[i]
+        ));
     }
     s
 }
@@ -314,7 +419,10 @@ pub fn synthetic_trace(duration_s: f64, log_hz: f64) -> String {
 /// Asserts an RFC 9457 problem document and returns it.
 pub async fn problem(resp: reqwest::Response, status: u16) -> Value {
     assert_eq!(resp.status().as_u16(), status, "status");
-    let ct = resp.headers().get("content-type").map(|v| v.to_str().unwrap().to_string());
+    let ct = resp
+        .headers()
+        .get("content-type")
+        .map(|v| v.to_str().unwrap().to_string());
     assert_eq!(ct.as_deref(), Some("application/problem+json"));
     let body: Value = resp.json().await.unwrap();
     assert_eq!(body["status"], status, "{body}");

@@ -13,14 +13,46 @@ async fn walkthrough(db: Db) {
 
     // Unauthenticated operations endpoints.
     let http = client();
-    assert_eq!(http.get(server.url("/healthz")).send().await.unwrap().status(), 200);
-    let ready: Value = http.get(server.url("/readyz")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(
+        http.get(server.url("/healthz"))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        200
+    );
+    let ready: Value = http
+        .get(server.url("/readyz"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(ready["migrated"], true);
-    let doc: Value = http.get(server.url("/openapi.json")).send().await.unwrap().json().await.unwrap();
+    let doc: Value = http
+        .get(server.url("/openapi.json"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     for p in [
-        "/v1/rigs", "/v1/rigs/{id}", "/v1/rigs/{id}/sticking-limits", "/v1/rigs/{id}/traces", "/v1/fits",
-        "/v1/fits/{id}", "/v1/fits/{id}/events", "/v1/fits/{id}/cancel", "/v1/models/{id}", "/v1/rigs/{id}/models",
-        "/healthz", "/readyz", "/metrics", "/openapi.json",
+        "/v1/rigs",
+        "/v1/rigs/{id}",
+        "/v1/rigs/{id}/sticking-limits",
+        "/v1/rigs/{id}/traces",
+        "/v1/fits",
+        "/v1/fits/{id}",
+        "/v1/fits/{id}/events",
+        "/v1/fits/{id}/cancel",
+        "/v1/models/{id}",
+        "/v1/rigs/{id}/models",
+        "/healthz",
+        "/readyz",
+        "/metrics",
+        "/openapi.json",
     ] {
         assert!(doc["paths"].get(p).is_some(), "OpenAPI lacks {p}");
     }
@@ -31,7 +63,14 @@ async fn walkthrough(db: Db) {
     let rig: Value = rig.json().await.unwrap();
     let rig_id = rig["id"].as_str().unwrap().to_string();
     assert_eq!(rig["mass_kg"], 1.375);
-    let listed: Value = api.get("/v1/rigs").send().await.unwrap().json().await.unwrap();
+    let listed: Value = api
+        .get("/v1/rigs")
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(listed["rigs"].as_array().unwrap().len(), 1);
 
     // Sticking limits: Table 3.1 gives 1.744 / -1.439.
@@ -43,7 +82,9 @@ async fn walkthrough(db: Db) {
     assert_eq!(sl["rows"], 10);
 
     // A trace.
-    let trace = api.upload_trace(&rig_id, &synthetic_trace(60.0, 100.0)).await;
+    let trace = api
+        .upload_trace(&rig_id, &synthetic_trace(60.0, 100.0))
+        .await;
     assert_eq!(trace["metadata_source"], "header");
     assert_eq!(trace["experiment"]["initial_state"]["x_m"], 0.3);
     assert!(trace["analysis"].is_object());
@@ -55,11 +96,21 @@ async fn walkthrough(db: Db) {
         .await;
     let fit_id = fit["id"].as_str().unwrap().to_string();
     assert_eq!(fit["seed"], 42);
-    let events = read_sse(api.get(&format!("/v1/fits/{fit_id}/events")).send().await.unwrap(), Duration::from_secs(120)).await;
+    let events = read_sse(
+        api.get(&format!("/v1/fits/{fit_id}/events"))
+            .send()
+            .await
+            .unwrap(),
+        Duration::from_secs(120),
+    )
+    .await;
     let (last_kind, last) = events.last().expect("events").clone();
     assert_eq!(last_kind, "status");
     assert_eq!(last["status"], "succeeded", "{last}");
-    assert!(events.iter().any(|(k, _)| k == "progress"), "progress events: {events:?}");
+    assert!(
+        events.iter().any(|(k, _)| k == "progress"),
+        "progress events: {events:?}"
+    );
     let model_id = last["model_id"].as_str().unwrap().to_string();
 
     // The fit, the model and the compensation.
@@ -67,21 +118,51 @@ async fn walkthrough(db: Db) {
     assert_eq!(f["status"], "succeeded");
     assert!(f["progress"]["evaluations"].as_i64().unwrap() > 0);
     assert!(f["progress"]["elapsed_s"].as_f64().unwrap() > 0.0);
-    let m: Value = api.get(&format!("/v1/models/{model_id}")).send().await.unwrap().json().await.unwrap();
+    let m: Value = api
+        .get(&format!("/v1/models/{model_id}"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(m["model"]["family"], "stiction");
-    for k in ["fs_plus_n", "fs_minus_n", "alpha_mps", "slip_plus", "slip_minus"] {
+    for k in [
+        "fs_plus_n",
+        "fs_minus_n",
+        "alpha_mps",
+        "slip_plus",
+        "slip_minus",
+    ] {
         assert!(!m["model"][k].is_null(), "model lacks {k}: {m}");
     }
     for k in ["fs_plus_n", "fs_minus_n", "eps_m", "x_low_m", "x_high_m"] {
-        assert!(m["compensation"][k].is_number(), "compensation lacks {k}: {m}");
+        assert!(
+            m["compensation"][k].is_number(),
+            "compensation lacks {k}: {m}"
+        );
     }
     assert!(m["verification"].is_object() && m["uncertainty"].is_object());
-    let history: Value = api.get(&format!("/v1/rigs/{rig_id}/models")).send().await.unwrap().json().await.unwrap();
+    let history: Value = api
+        .get(&format!("/v1/rigs/{rig_id}/models"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(history["models"].as_array().unwrap().len(), 1);
     assert_eq!(history["models"][0]["id"], model_id.as_str());
 
     // Metrics saw it all.
-    let metrics = http.get(server.url("/metrics")).send().await.unwrap().text().await.unwrap();
+    let metrics = http
+        .get(server.url("/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
     for s in [
         "stickslip_http_requests_total",
         "stickslip_fits_queued",
@@ -91,7 +172,10 @@ async fn walkthrough(db: Db) {
     ] {
         assert!(metrics.contains(s), "metrics lack {s}:\n{metrics}");
     }
-    assert!(metrics.contains(r#"route="/v1/rigs/{id}/sticking-limits""#), "{metrics}");
+    assert!(
+        metrics.contains(r#"route="/v1/rigs/{id}/sticking-limits""#),
+        "{metrics}"
+    );
 }
 
 #[tokio::test]

@@ -18,7 +18,13 @@ async fn rig(s: &DynStore, lab_id: &str) -> String {
     r.id
 }
 
-async fn dataset(s: &DynStore, lab_id: &str, rig_id: &str, kind: DatasetKind, raw: &[u8]) -> String {
+async fn dataset(
+    s: &DynStore,
+    lab_id: &str,
+    rig_id: &str,
+    kind: DatasetKind,
+    raw: &[u8],
+) -> String {
     let d = NewDataset {
         id: new_id(),
         lab_id: lab_id.into(),
@@ -34,7 +40,13 @@ async fn dataset(s: &DynStore, lab_id: &str, rig_id: &str, kind: DatasetKind, ra
     d.id
 }
 
-async fn fit(s: &DynStore, lab_id: &str, rig_id: &str, trace_id: &str, created_at_ms: i64) -> String {
+async fn fit(
+    s: &DynStore,
+    lab_id: &str,
+    rig_id: &str,
+    trace_id: &str,
+    created_at_ms: i64,
+) -> String {
     let f = NewFit {
         id: new_id(),
         lab_id: lab_id.into(),
@@ -61,7 +73,12 @@ async fn setup(s: &DynStore) -> (String, String, String, String) {
 }
 
 fn progress(i: i64) -> Progress {
-    Progress { iterations: i, evaluations: 10 * i, best_cost: Some(1.0 / (i as f64 + 1.0)), phase: Some("stiction".into()) }
+    Progress {
+        iterations: i,
+        evaluations: 10 * i,
+        best_cost: Some(1.0 / (i as f64 + 1.0)),
+        phase: Some("stiction".into()),
+    }
 }
 
 pub async fn ready_after_migrations(s: DynStore) {
@@ -80,7 +97,10 @@ pub async fn labs_and_tokens(s: DynStore) {
     assert_eq!(s.lab_for_token("hash-a").await.unwrap(), Some(a.id.clone()));
     assert_eq!(s.lab_for_token("hash-b").await.unwrap(), Some(b.id));
     assert_eq!(s.lab_for_token("nope").await.unwrap(), None);
-    assert!(s.insert_token(&a.id, "hash-a").await.is_err(), "a token hash is unique");
+    assert!(
+        s.insert_token(&a.id, "hash-a").await.is_err(),
+        "a token hash is unique"
+    );
 }
 
 pub async fn rigs_are_scoped_by_lab(s: DynStore) {
@@ -90,8 +110,17 @@ pub async fn rigs_are_scoped_by_lab(s: DynStore) {
     let r2 = rig(&s, &a).await;
     let rb = rig(&s, &b).await;
     assert!(s.get_rig(&a, &r1).await.unwrap().is_some());
-    assert!(s.get_rig(&b, &r1).await.unwrap().is_none(), "another lab's rig reads as absent");
-    let ids: Vec<String> = s.list_rigs(&a).await.unwrap().into_iter().map(|r| r.id).collect();
+    assert!(
+        s.get_rig(&b, &r1).await.unwrap().is_none(),
+        "another lab's rig reads as absent"
+    );
+    let ids: Vec<String> = s
+        .list_rigs(&a)
+        .await
+        .unwrap()
+        .into_iter()
+        .map(|r| r.id)
+        .collect();
     assert_eq!(ids.len(), 2);
     assert!(ids.contains(&r1) && ids.contains(&r2) && !ids.contains(&rb));
 }
@@ -103,10 +132,15 @@ pub async fn datasets_keep_raw_bytes_then_derived(s: DynStore) {
     let raw: Vec<u8> = vec![b'k', b'p', 0xff, 0xfe, b'\r', b'\n', 0];
     let id = dataset(&s, &l, &r, DatasetKind::StickingLimits, &raw).await;
     let d = s.get_dataset(&l, &id).await.unwrap().unwrap();
-    assert_eq!(d.raw_body, raw, "stored verbatim, even when it is not UTF-8");
+    assert_eq!(
+        d.raw_body, raw,
+        "stored verbatim, even when it is not UTF-8"
+    );
     assert_eq!(d.kind, "sticking_limits");
     assert!(d.derived.is_none() && d.error.is_none());
-    s.set_dataset_result(&id, None, Some("{\"status\":422}")).await.unwrap();
+    s.set_dataset_result(&id, None, Some("{\"status\":422}"))
+        .await
+        .unwrap();
     let d = s.get_dataset(&l, &id).await.unwrap().unwrap();
     assert_eq!(d.error.as_deref(), Some("{\"status\":422}"));
     assert_eq!(d.raw_body, raw, "deriving never touches the raw body");
@@ -117,20 +151,46 @@ pub async fn fit_lifecycle_to_model(s: DynStore) {
     let (l, r, _t, f) = setup(&s).await;
     let got = s.get_fit(&l, &f).await.unwrap().unwrap();
     assert_eq!(got.status(), FitStatus::Queued);
-    assert_eq!(got.seed_u64(), u64::MAX - 7, "the seed survives the i64 column bit for bit");
+    assert_eq!(
+        got.seed_u64(),
+        u64::MAX - 7,
+        "the seed survives the i64 column bit for bit"
+    );
     assert_eq!(s.fit_counts().await.unwrap(), (1, 0));
 
     let now = now_ms();
-    let c = s.claim_fit("w1", now, 10_000).await.unwrap().expect("claims the queued fit");
-    assert_eq!((c.id.as_str(), c.status(), c.attempts), (f.as_str(), FitStatus::Running, 1));
+    let c = s
+        .claim_fit("w1", now, 10_000)
+        .await
+        .unwrap()
+        .expect("claims the queued fit");
+    assert_eq!(
+        (c.id.as_str(), c.status(), c.attempts),
+        (f.as_str(), FitStatus::Running, 1)
+    );
     assert_eq!(c.lease_owner.as_deref(), Some("w1"));
-    assert!(s.claim_fit("w2", now, 10_000).await.unwrap().is_none(), "nothing else to claim");
+    assert!(
+        s.claim_fit("w2", now, 10_000).await.unwrap().is_none(),
+        "nothing else to claim"
+    );
     assert_eq!(s.fit_counts().await.unwrap(), (0, 1));
 
-    let hb = s.heartbeat(&f, "w1", &progress(3), now + 20_000).await.unwrap();
-    assert_eq!(hb, Heartbeat { lease_held: true, cancel_requested: false });
+    let hb = s
+        .heartbeat(&f, "w1", &progress(3), now + 20_000)
+        .await
+        .unwrap();
+    assert_eq!(
+        hb,
+        Heartbeat {
+            lease_held: true,
+            cancel_requested: false
+        }
+    );
     let mid = s.get_fit(&l, &f).await.unwrap().unwrap();
-    assert_eq!((mid.iterations, mid.evaluations, mid.phase.as_deref()), (3, 30, Some("stiction")));
+    assert_eq!(
+        (mid.iterations, mid.evaluations, mid.phase.as_deref()),
+        (3, 30, Some("stiction"))
+    );
 
     let m = NewModel {
         id: new_id(),
@@ -153,7 +213,10 @@ pub async fn fit_lifecycle_to_model(s: DynStore) {
     let list = s.list_models_for_rig(&l, &r).await.unwrap();
     assert_eq!(list.len(), 1);
     assert!(s.list_models_for_rig(&other, &r).await.unwrap().is_empty());
-    assert!(!s.complete_fit(&f, "w1", &progress(5), &m).await.unwrap(), "a finished fit cannot complete twice");
+    assert!(
+        !s.complete_fit(&f, "w1", &progress(5), &m).await.unwrap(),
+        "a finished fit cannot complete twice"
+    );
     assert_eq!(s.fit_counts().await.unwrap(), (0, 0));
 }
 
@@ -166,7 +229,9 @@ pub async fn claim_is_exclusive(s: DynStore) {
     let mut handles = Vec::new();
     for w in 0..8 {
         let s = s.clone();
-        handles.push(tokio::spawn(async move { s.claim_fit(&format!("w{w}"), now, 60_000).await.unwrap() }));
+        handles.push(tokio::spawn(async move {
+            s.claim_fit(&format!("w{w}"), now, 60_000).await.unwrap()
+        }));
     }
     let mut claimed = Vec::new();
     for h in handles {
@@ -185,10 +250,23 @@ pub async fn expired_lease_is_reclaimed_and_fences_old_owner(s: DynStore) {
     let (l, r, _t, f) = setup(&s).await;
     let t0 = now_ms();
     s.claim_fit("dead", t0, 1_000).await.unwrap().unwrap();
-    assert!(s.claim_fit("w2", t0 + 500, 1_000).await.unwrap().is_none(), "lease still held");
-    let again = s.claim_fit("w2", t0 + 1_001, 1_000).await.unwrap().expect("re-claimed after the lease expired");
-    assert_eq!((again.id.as_str(), again.attempts, again.iterations), (f.as_str(), 2, 0));
-    let hb = s.heartbeat(&f, "dead", &progress(1), t0 + 5_000).await.unwrap();
+    assert!(
+        s.claim_fit("w2", t0 + 500, 1_000).await.unwrap().is_none(),
+        "lease still held"
+    );
+    let again = s
+        .claim_fit("w2", t0 + 1_001, 1_000)
+        .await
+        .unwrap()
+        .expect("re-claimed after the lease expired");
+    assert_eq!(
+        (again.id.as_str(), again.attempts, again.iterations),
+        (f.as_str(), 2, 0)
+    );
+    let hb = s
+        .heartbeat(&f, "dead", &progress(1), t0 + 5_000)
+        .await
+        .unwrap();
     assert!(!hb.lease_held, "the old owner learns it lost the lease");
     let m = NewModel {
         id: new_id(),
@@ -199,33 +277,71 @@ pub async fn expired_lease_is_reclaimed_and_fences_old_owner(s: DynStore) {
         body: "{}".into(),
         created_at_ms: now_ms(),
     };
-    assert!(!s.complete_fit(&f, "dead", &progress(1), &m).await.unwrap(), "the old owner cannot write a result");
-    assert!(!s.finish_fit(&f, "dead", FitStatus::Failed, &progress(1), Some("x")).await.unwrap());
-    assert!(s.finish_fit(&f, "w2", FitStatus::Failed, &progress(2), Some("boom")).await.unwrap());
+    assert!(
+        !s.complete_fit(&f, "dead", &progress(1), &m).await.unwrap(),
+        "the old owner cannot write a result"
+    );
+    assert!(!s
+        .finish_fit(&f, "dead", FitStatus::Failed, &progress(1), Some("x"))
+        .await
+        .unwrap());
+    assert!(s
+        .finish_fit(&f, "w2", FitStatus::Failed, &progress(2), Some("boom"))
+        .await
+        .unwrap());
     let got = s.get_fit(&l, &f).await.unwrap().unwrap();
-    assert_eq!((got.status(), got.failure.as_deref()), (FitStatus::Failed, Some("boom")));
+    assert_eq!(
+        (got.status(), got.failure.as_deref()),
+        (FitStatus::Failed, Some("boom"))
+    );
     assert!(s.get_model(&l, &m.id).await.unwrap().is_none());
 }
 
 pub async fn cancel_queued_running_finished(s: DynStore) {
     let (l, r, t, f1) = setup(&s).await;
     let other = lab(&s, "other").await;
-    assert_eq!(s.request_cancel(&other, &f1).await.unwrap(), CancelOutcome::NotFound);
+    assert_eq!(
+        s.request_cancel(&other, &f1).await.unwrap(),
+        CancelOutcome::NotFound
+    );
     match s.request_cancel(&l, &f1).await.unwrap() {
         CancelOutcome::CancelledNow(f) => assert_eq!(f.status(), FitStatus::Cancelled),
         o => panic!("queued fit: {o:?}"),
     }
-    assert!(s.claim_fit("w", now_ms(), 1000).await.unwrap().is_none(), "a cancelled fit is never claimed");
+    assert!(
+        s.claim_fit("w", now_ms(), 1000).await.unwrap().is_none(),
+        "a cancelled fit is never claimed"
+    );
 
     let f2 = fit(&s, &l, &r, &t, now_ms()).await;
     s.claim_fit("w", now_ms(), 60_000).await.unwrap().unwrap();
     match s.request_cancel(&l, &f2).await.unwrap() {
-        CancelOutcome::Requested(f) => assert!(f.cancel_requested && f.status() == FitStatus::Running),
+        CancelOutcome::Requested(f) => {
+            assert!(f.cancel_requested && f.status() == FitStatus::Running)
+        }
         o => panic!("running fit: {o:?}"),
     }
-    let hb = s.heartbeat(&f2, "w", &progress(1), now_ms() + 60_000).await.unwrap();
-    assert_eq!(hb, Heartbeat { lease_held: true, cancel_requested: true });
-    assert!(s.finish_fit(&f2, "w", FitStatus::Cancelled, &progress(1), Some("cancelled")).await.unwrap());
+    let hb = s
+        .heartbeat(&f2, "w", &progress(1), now_ms() + 60_000)
+        .await
+        .unwrap();
+    assert_eq!(
+        hb,
+        Heartbeat {
+            lease_held: true,
+            cancel_requested: true
+        }
+    );
+    assert!(s
+        .finish_fit(
+            &f2,
+            "w",
+            FitStatus::Cancelled,
+            &progress(1),
+            Some("cancelled")
+        )
+        .await
+        .unwrap());
     match s.request_cancel(&l, &f2).await.unwrap() {
         CancelOutcome::AlreadyFinished(f) => assert_eq!(f.status(), FitStatus::Cancelled),
         o => panic!("finished fit: {o:?}"),
@@ -238,7 +354,10 @@ pub async fn release_requeues(s: DynStore) {
     assert!(!s.release_fit(&f, "someone-else").await.unwrap());
     assert!(s.release_fit(&f, "w").await.unwrap());
     let got = s.get_fit(&l, &f).await.unwrap().unwrap();
-    assert_eq!((got.status(), got.attempts, got.lease_owner.clone()), (FitStatus::Queued, 0, None));
+    assert_eq!(
+        (got.status(), got.attempts, got.lease_owner.clone()),
+        (FitStatus::Queued, 0, None)
+    );
     let again = s.claim_fit("w2", now_ms(), 60_000).await.unwrap().unwrap();
     assert_eq!((again.id, again.attempts), (f, 1));
 }
@@ -246,24 +365,48 @@ pub async fn release_requeues(s: DynStore) {
 pub async fn idempotency_keys(s: DynStore) {
     let a = lab(&s, "a").await;
     let b = lab(&s, "b").await;
-    let r = s.reserve_idempotency_key(&a, "POST /v1/fits", "k1", "h1").await.unwrap();
+    let r = s
+        .reserve_idempotency_key(&a, "POST /v1/fits", "k1", "h1")
+        .await
+        .unwrap();
     assert_eq!(r, IdempotencyReservation::Reserved);
-    match s.reserve_idempotency_key(&a, "POST /v1/fits", "k1", "h1").await.unwrap() {
+    match s
+        .reserve_idempotency_key(&a, "POST /v1/fits", "k1", "h1")
+        .await
+        .unwrap()
+    {
         IdempotencyReservation::Existing(rec) => assert!(rec.status_code.is_none(), "in flight"),
         o => panic!("{o:?}"),
     }
     assert_eq!(
-        s.reserve_idempotency_key(&b, "POST /v1/fits", "k1", "h1").await.unwrap(),
+        s.reserve_idempotency_key(&b, "POST /v1/fits", "k1", "h1")
+            .await
+            .unwrap(),
         IdempotencyReservation::Reserved,
         "keys are scoped per lab"
     );
     assert_eq!(
-        s.reserve_idempotency_key(&a, "POST /v1/rigs", "k1", "h1").await.unwrap(),
+        s.reserve_idempotency_key(&a, "POST /v1/rigs", "k1", "h1")
+            .await
+            .unwrap(),
         IdempotencyReservation::Reserved,
         "and per route"
     );
-    s.complete_idempotency_key(&a, "POST /v1/fits", "k1", 202, "{\"id\":1}", Some("/v1/fits/1")).await.unwrap();
-    match s.reserve_idempotency_key(&a, "POST /v1/fits", "k1", "h2").await.unwrap() {
+    s.complete_idempotency_key(
+        &a,
+        "POST /v1/fits",
+        "k1",
+        202,
+        "{\"id\":1}",
+        Some("/v1/fits/1"),
+    )
+    .await
+    .unwrap();
+    match s
+        .reserve_idempotency_key(&a, "POST /v1/fits", "k1", "h2")
+        .await
+        .unwrap()
+    {
         IdempotencyReservation::Existing(rec) => {
             assert_eq!(rec.request_hash, "h1");
             assert_eq!(rec.status_code, Some(202));
@@ -272,15 +415,26 @@ pub async fn idempotency_keys(s: DynStore) {
         }
         o => panic!("{o:?}"),
     }
-    s.release_idempotency_key(&b, "POST /v1/fits", "k1").await.unwrap();
+    s.release_idempotency_key(&b, "POST /v1/fits", "k1")
+        .await
+        .unwrap();
     assert_eq!(
-        s.reserve_idempotency_key(&b, "POST /v1/fits", "k1", "h9").await.unwrap(),
+        s.reserve_idempotency_key(&b, "POST /v1/fits", "k1", "h9")
+            .await
+            .unwrap(),
         IdempotencyReservation::Reserved,
         "a released reservation can be taken again"
     );
-    s.release_idempotency_key(&a, "POST /v1/fits", "k1").await.unwrap();
-    assert!(matches!(
-        s.reserve_idempotency_key(&a, "POST /v1/fits", "k1", "h1").await.unwrap(),
-        IdempotencyReservation::Existing(_)
-    ), "a completed key is never released");
+    s.release_idempotency_key(&a, "POST /v1/fits", "k1")
+        .await
+        .unwrap();
+    assert!(
+        matches!(
+            s.reserve_idempotency_key(&a, "POST /v1/fits", "k1", "h1")
+                .await
+                .unwrap(),
+            IdempotencyReservation::Existing(_)
+        ),
+        "a completed key is never released"
+    );
 }

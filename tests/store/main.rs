@@ -15,7 +15,8 @@ use stickslip_server::store::*;
 mod contract;
 
 pub fn pg_base_url() -> String {
-    std::env::var("STICKSLIP_TEST_PG").unwrap_or_else(|_| "postgres://postgres@127.0.0.1:5432/test".into())
+    std::env::var("STICKSLIP_TEST_PG")
+        .unwrap_or_else(|_| "postgres://postgres@127.0.0.1:5432/test".into())
 }
 
 async fn with_sqlite<F, Fut>(f: F)
@@ -25,7 +26,9 @@ where
 {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("store.sqlite");
-    let store = SqliteStore::connect(path.to_str().unwrap(), 4).await.unwrap();
+    let store = SqliteStore::connect(path.to_str().unwrap(), 4)
+        .await
+        .unwrap();
     f(Arc::new(store)).await;
 }
 
@@ -39,14 +42,20 @@ where
         panic!("PostgreSQL is not reachable at {base} ({e}); start it (see .ci/run) — these tests never skip")
     });
     let schema = format!("store_t_{}", uuid::Uuid::new_v4().simple());
-    sqlx::query(&format!("CREATE SCHEMA {schema}")).execute(&admin).await.unwrap();
+    sqlx::query(&format!("CREATE SCHEMA {schema}"))
+        .execute(&admin)
+        .await
+        .unwrap();
     let sep = if base.contains('?') { '&' } else { '?' };
     let url = format!("{base}{sep}options=-c%20search_path%3D{schema}");
     let store = PgStore::connect(&url, 4).await.unwrap();
     let store: DynStore = Arc::new(store);
     f(store.clone()).await;
     drop(store);
-    sqlx::query(&format!("DROP SCHEMA {schema} CASCADE")).execute(&admin).await.unwrap();
+    sqlx::query(&format!("DROP SCHEMA {schema} CASCADE"))
+        .execute(&admin)
+        .await
+        .unwrap();
 }
 
 macro_rules! contract_tests {
