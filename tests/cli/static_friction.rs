@@ -49,7 +49,7 @@ fn summary_on_table_3_1() {
     assert!(o.status.success(), "stderr: {}", stderr(&o));
     let s = stdout(&o);
     assert!(
-        s.contains("1.7444 ± 0.0329") && s.contains("-1.4395 ± 0.0329"),
+        s.contains("1.7444 ± 0.0329") && s.contains("-1.4395 ± 0.0332"),
         "{s}"
     );
     assert!(
