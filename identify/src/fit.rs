@@ -201,12 +201,19 @@ impl FitReport {
     /// moved to either end of its interval, the others at their best values.
     pub fn edge_models(&self) -> Vec<(String, FrictionModel)> {
         let spec = spec_for(self.family, &self.static_levels, &self.analysis, 100.0);
-        let best: Vec<f64> = self.parameters.iter().map(|p| p.value).collect();
+        // Back from the reported units (N, signed m/s) to the search's own.
+        let internal = |i: usize, v: f64| spec.internal(&spec.params[i], v, &self.model);
+        let best: Vec<f64> = self
+            .parameters
+            .iter()
+            .enumerate()
+            .map(|(i, p)| internal(i, p.value))
+            .collect();
         let mut out = Vec::new();
         for (i, p) in self.parameters.iter().enumerate() {
             for (label, v) in [("lower", p.lower), ("upper", p.upper)] {
                 let mut vals = best.clone();
-                vals[i] = v;
+                vals[i] = internal(i, v);
                 if let Ok(m) = spec.model_from_values(&vals, self.model.alpha_mps()) {
                     out.push((format!("{} at {label} ({v:.4})", p.name), m));
                 }
@@ -427,6 +434,15 @@ impl Spec {
             curve(Direction::Positive)?,
             curve(Direction::Negative)?,
         )
+    }
+
+    /// Inverse of [`Spec::reported`].
+    fn internal(&self, p: &Param, v: f64, model: &FrictionModel) -> f64 {
+        match p.kind {
+            Kind::F0Frac(d) | Kind::DropFrac(d) => v / model.static_level_n(d),
+            Kind::V0(d) => v * d.sign(),
+            _ => v,
+        }
     }
 
     /// Natural value of a parameter as the model reports it (N for levels).

@@ -4,6 +4,7 @@
 //! writes to any `Write` (so it is testable in-process); [`Command`] collects
 //! them for the binary, which flattens it into its own subcommands.
 
+pub mod offline;
 pub mod static_friction;
 
 use std::io::Write;
@@ -18,6 +19,14 @@ pub enum Command {
     /// Static friction levels Fs+ and Fs- from a sticking-limits CSV
     /// (header kp,x_low,x_high; N/m, m, m): mean, spread, bound, outliers, trend.
     StaticFriction(static_friction::StaticFrictionArgs),
+    /// Analyze a PID limit-cycle trace: sticks, breakaway forces, dwell, period, motion class.
+    Analyze(offline::AnalyzeArgs),
+    /// Fit the slipping force to a trace and design + verify the compensator.
+    Fit(offline::FitArgs),
+    /// Simulate a friction model under the metadata's controller; CSV t,x,v,u,friction on stdout.
+    Simulate(offline::SimulateArgs),
+    /// Iteration map, fixed point and slope of the PID limit cycle (§4.3).
+    LimitCycle(offline::LimitCycleArgs),
 }
 
 /// Runs one offline subcommand, writing its result to stdout and any error
@@ -27,6 +36,10 @@ pub fn run(cmd: Command) -> ExitCode {
     let mut out = stdout.lock();
     let result = match &cmd {
         Command::StaticFriction(args) => static_friction::run(args, &mut out),
+        Command::Analyze(args) => offline::run_analyze(args, &mut out),
+        Command::Fit(args) => offline::run_fit(args, &mut out),
+        Command::Simulate(args) => offline::run_simulate(args, &mut out),
+        Command::LimitCycle(args) => offline::run_limit_cycle(args, &mut out),
     };
     let _ = out.flush();
     match result {

@@ -1,0 +1,102 @@
+//! One cost evaluation (a simulator run logged like the trace, plus its
+//! analysis) and a whole `auto` fit of a 240 s rig trace logged at 100 Hz.
+use criterion::{criterion_group, criterion_main, Criterion};
+use identify::controller::*;
+use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, FitProgress};
+use identify::friction::FrictionModel;
+use identify::synthetic::{rig_trace, LoggerOptions};
+use identify::trace::{analyze, AnalysisOptions};
+use std::hint::black_box;
+use std::sync::atomic::AtomicBool;
+
+fn rig(initial: bool) -> Experiment {
+    let c = ControllerConfig::new(
+        Law::Pid,
+        Gains {
+            kp: 20.0,
+            kd: 0.5,
+            ki: 40.0,
+        },
+        Implementation::Sampled {
+            rate_hz: 200.0,
+            position_filter_samples: 0.0,
+            derivative_filter_samples: 0.0,
+        },
+        Some(7.6),
+    )
+    .unwrap();
+    Experiment::new(
+        1.375,
+        c,
+        Quantization::RIG,
+        initial.then_some(InitialState {
+            x_m: 0.3,
+            v_mps: 0.0,
+        }),
+    )
+    .unwrap()
+}
+
+fn benches(c: &mut Criterion) {
+    let truth = FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0).unwrap();
+    let log = LoggerOptions {
+        duration_s: 240.0,
+        log_hz: 100.0,
+        noise_m: 5e-5,
+        skip_s: 30.0,
+        seed: 11,
+    };
+    // One cost evaluation is this: simulate the window, log it like the
+    // trace, analyze it.
+    c.bench_function("cost_evaluation_240s_100hz", |b| {
+        b.iter(|| {
+            let tr = rig_trace(
+                black_box(&truth),
+                &rig(true),
+                &LoggerOptions {
+                    noise_m: 0.0,
+                    ..log
+                },
+            )
+            .unwrap();
+            black_box(analyze(
+                &tr,
+                &AnalysisOptions {
+                    noise_m: Some(5e-5),
+                    ..AnalysisOptions::for_quantum(0.000245)
+                },
+            ))
+        })
+    });
+    let trace = rig_trace(&truth, &rig(true), &log).unwrap();
+    let exp = rig(false);
+    let mut g = c.benchmark_group("fit");
+    g.sample_size(10);
+    g.bench_function("auto_240s_100hz", |b| {
+        b.iter(|| {
+            let cancel = AtomicBool::new(false);
+            let quiet = |_: &FitProgress| {};
+            let opts = FitOptions {
+                family: FamilyChoice::Auto,
+                ..FitOptions::default()
+            };
+            black_box(
+                fit(
+                    &trace,
+                    &exp,
+                    &opts,
+                    &FitControl {
+                        cancel: &cancel,
+                        progress: &quiet,
+                    },
+                )
+                .unwrap()
+                .cost,
+            )
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(fit_benches, benches);
+criterion_main!(fit_benches);

@@ -1,0 +1,52 @@
+//! Writes a synthetic rig trace (CSV `t,x,u` on stdout): the rig of Tables
+//! 4.10/4.11 (sampled PID at 200 Hz, rig quantization) with a stiction slipping
+//! force, logged on the cycle at the given rate. Used to make the example data:
+//! `cargo run -p identify --example rig_trace -- 8 240 > examples/trace-rig-8hz.csv`
+use identify::controller::*;
+use identify::friction::FrictionModel;
+use identify::synthetic::{rig_trace, LoggerOptions};
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let log_hz: f64 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(8.0);
+    let duration_s: f64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(240.0);
+    let model =
+        FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0).expect("valid model");
+    let c = ControllerConfig::new(
+        Law::Pid,
+        Gains {
+            kp: 20.0,
+            kd: 0.5,
+            ki: 40.0,
+        },
+        Implementation::Sampled {
+            rate_hz: 200.0,
+            position_filter_samples: 0.0,
+            derivative_filter_samples: 0.0,
+        },
+        Some(7.6),
+    )
+    .expect("valid controller");
+    let exp = Experiment::new(
+        1.375,
+        c,
+        Quantization::RIG,
+        Some(InitialState {
+            x_m: 0.3,
+            v_mps: 0.0,
+        }),
+    )
+    .expect("valid experiment");
+    let opts = LoggerOptions {
+        duration_s,
+        log_hz,
+        noise_m: 5e-5,
+        skip_s: 30.0,
+        seed: 7,
+    };
+    let tr = rig_trace(&model, &exp, &opts).expect("valid logger options");
+    println!("t,x,u");
+    for i in 0..tr.len() {
+        println!("{:.4},{:.6},{:.4}", tr.t_s()[i], tr.x_m()[i], tr.u_n()[i]);
+    }
+}

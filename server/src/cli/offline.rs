@@ -1,0 +1,354 @@
+//! `analyze`, `fit`, `simulate` and `limit-cycle`: the trace-side offline
+//! subcommands, on local files, through the same pipeline as the service.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+
+use anyhow::{anyhow, Context};
+use identify::controller::Experiment;
+use identify::fit::{FamilyChoice, FitControl, FitProgress};
+use identify::limit_cycle::{predict, MapOptions};
+use identify::simulate::{simulate, Record, SimOptions};
+use identify::static_friction::{estimate, EstimateOptions};
+use identify::trace::{analyze, AnalysisOptions};
+use serde_json::json;
+
+use crate::pipeline::{analysis_to_json, identification_to_json, identify_rig, parse_trace};
+use crate::wire::{self, WireError};
+
+fn load_experiment(path: &PathBuf) -> anyhow::Result<Experiment> {
+    let text = super::read_file(path)?;
+    wire::parse_experiment_json(&text).map_err(|e| anyhow!("{}: {e}", path.display()))
+}
+
+fn load_trace(path: &PathBuf) -> anyhow::Result<identify::trace::Trace> {
+    let text = super::read_file(path)?;
+    parse_trace(&text, usize::MAX).map_err(|e: WireError| anyhow!("{}: {e}", path.display()))
+}
+
+/// Arguments of `analyze`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct AnalyzeArgs {
+    /// Trace CSV: header t,x,u (s, m, N), any column order.
+    #[arg(long)]
+    pub trace: PathBuf,
+    /// Experiment metadata JSON (SPEC §6).
+    #[arg(long)]
+    pub meta: PathBuf,
+    /// Print exactly one JSON document.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run_analyze(args: &AnalyzeArgs, out: &mut dyn Write) -> anyhow::Result<()> {
+    let trace = load_trace(&args.trace)?;
+    let exp = load_experiment(&args.meta)?;
+    let a = analyze(
+        &trace,
+        &AnalysisOptions::for_quantum(exp.quantization.position_m),
+    );
+    if args.json {
+        serde_json::to_writer_pretty(&mut *out, &analysis_to_json(&a))?;
+        writeln!(out)?;
+        return Ok(());
+    }
+    writeln!(
+        out,
+        "trace {}: {} rows over {:.2} s, logged every {:.4} s",
+        args.trace.display(),
+        a.rows,
+        a.duration_s,
+        a.log_interval_s
+    )?;
+    writeln!(
+        out,
+        "motion: {} (possible families: {})",
+        a.motion.name(),
+        a.possible_families
+            .iter()
+            .map(|f| f.name())
+            .collect::<Vec<_>>()
+            .join(", ")
+    )?;
+    for (name, s) in [("x > 0", &a.plus), ("x < 0", &a.minus)] {
+        writeln!(
+            out,
+            "sticks at {name}: {:3}  position {:+.5} ± {:.5} m  dwell {:.3} ± {:.3} s  breakaway {:+.4} ± {:.4} N",
+            s.count, s.mean_x_m, s.std_x_m, s.mean_dwell_s, s.std_dwell_s, s.mean_breakaway_n, s.std_breakaway_n
+        )?;
+    }
+    if let Some(p) = a.period_s {
+        writeln!(out, "period: {p:.3} s")?;
+    }
+    if let Some(pp) = a.amplitude_pp_m {
+        writeln!(out, "peak to peak of the last sticks: {pp:.5} m")?;
+    }
+    for n in &a.notes {
+        writeln!(out, "note: {n}")?;
+    }
+    Ok(())
+}
+
+/// Arguments of `fit`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct FitArgs {
+    #[arg(long)]
+    pub trace: PathBuf,
+    #[arg(long)]
+    pub meta: PathBuf,
+    /// PD sticking-limits CSV: fixes the static levels and gives the bounds
+    /// the compensator must exceed. Without it the levels are fitted.
+    #[arg(long)]
+    pub sticking_limits: Option<PathBuf>,
+    /// auto | coulomb | stiction | exponential
+    #[arg(long, default_value = "auto")]
+    pub family: String,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Budget of simulator runs.
+    #[arg(long, default_value_t = identify::fit::FitOptions::default().max_evaluations)]
+    pub max_evaluations: u64,
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run_fit(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<()> {
+    let trace = load_trace(&args.trace)?;
+    let exp = load_experiment(&args.meta)?;
+    let family = FamilyChoice::parse(&args.family).map_err(|e| anyhow!("--family: {e}"))?;
+    let sticking = match &args.sticking_limits {
+        Some(p) => {
+            let text = super::read_file(p)?;
+            let rows = wire::parse_sticking_limits_csv(&text)
+                .map_err(|e| anyhow!("{}: {e}", p.display()))?;
+            Some(
+                estimate(&rows, &EstimateOptions::default())
+                    .map_err(|e| anyhow!("{}: {}", p.display(), WireError::from(e)))?,
+            )
+        }
+        None => None,
+    };
+    let cancel = AtomicBool::new(false);
+    let quiet = |_: &FitProgress| {};
+    let control = FitControl {
+        cancel: &cancel,
+        progress: &quiet,
+    };
+    let id = identify_rig(
+        &trace,
+        &exp,
+        sticking,
+        family,
+        args.seed,
+        args.max_evaluations,
+        &control,
+    )
+    .map_err(|e| anyhow!("{}: {}", args.trace.display(), e))?;
+    if args.json {
+        serde_json::to_writer_pretty(&mut *out, &identification_to_json(&id, args.seed))?;
+        writeln!(out)?;
+        return Ok(());
+    }
+    let r = &id.report;
+    let m = &r.model;
+    writeln!(
+        out,
+        "family: {} (cost {:.2}, reduced chi2 {:.2}, {} evaluations, {})",
+        r.family.name(),
+        r.cost,
+        r.goodness.reduced_chi2,
+        r.evaluations,
+        r.stop_reason.name()
+    )?;
+    writeln!(
+        out,
+        "static levels: Fs+ {:+.4} N, Fs- {:+.4} N, alpha {} m/s",
+        m.fs_plus_n(),
+        m.fs_minus_n(),
+        m.alpha_mps()
+    )?;
+    for p in &r.parameters {
+        writeln!(
+            out,
+            "  {:20} {:+.5}  95% [{:+.5}, {:+.5}]{}",
+            p.name,
+            p.value,
+            p.lower,
+            p.upper,
+            if p.identifiable {
+                String::new()
+            } else {
+                format!("  NOT IDENTIFIABLE: {}", p.note.clone().unwrap_or_default())
+            }
+        )?;
+    }
+    let c = &id.compensation;
+    writeln!(
+        out,
+        "compensation: F~s+ {:+.4} N, F~s- {:+.4} N, eps {:.5} m, x~L {:+.5} m, x~H {:+.5} m",
+        c.fs_plus_n, c.fs_minus_n, c.eps_m, c.x_low_m, c.x_high_m
+    )?;
+    let v = &id.verification;
+    writeln!(
+        out,
+        "verification: {} over {} runs (worst final error {:.5} m, worst settling {})",
+        if v.all_converged {
+            "converged"
+        } else {
+            "NOT converged"
+        },
+        v.compensated.len(),
+        v.worst_final_error_m,
+        v.worst_settling_time_s
+            .map_or("-".to_string(), |t| format!("{t:.2} s"))
+    )?;
+    writeln!(
+        out,
+        "PD alone rests in [{:+.5}, {:+.5}] m",
+        v.pd_alone.x_low_m, v.pd_alone.x_high_m
+    )?;
+    if let Some(p) = &v.pid {
+        writeln!(
+            out,
+            "PID: worst limit cycle {}",
+            p.worst_peak_to_peak_m
+                .map_or("none".into(), |a| format!("{a:.5} m peak to peak"))
+        )?;
+    }
+    for c in &r.candidates {
+        writeln!(
+            out,
+            "candidate {:12} aic {:10.2} cost {:10.2}",
+            c.family.name(),
+            c.aic,
+            c.cost
+        )?;
+    }
+    for n in &r.notes {
+        writeln!(out, "note: {n}")?;
+    }
+    Ok(())
+}
+
+/// Arguments of `simulate`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SimulateArgs {
+    /// Friction model JSON (SPEC §6).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Experiment metadata JSON: the controller and the initial state.
+    #[arg(long)]
+    pub meta: PathBuf,
+    /// Simulated time (s).
+    #[arg(long)]
+    pub duration: f64,
+    /// Interval between printed rows (s); default: every controller sample
+    /// (sampled) or every millisecond (continuous).
+    #[arg(long)]
+    pub every: Option<f64>,
+}
+
+pub fn run_simulate(args: &SimulateArgs, out: &mut dyn Write) -> anyhow::Result<()> {
+    let model_text = super::read_file(&args.model)?;
+    let model = wire::parse_model_json(&model_text)
+        .map_err(|e| anyhow!("{}: {e}", args.model.display()))?;
+    let exp = load_experiment(&args.meta)?;
+    let record = match (args.every, exp.controller.implementation) {
+        (Some(dt), _) => Record::Every(dt),
+        (None, identify::controller::Implementation::Continuous { .. }) => Record::Every(1e-3),
+        (None, _) => Record::EveryPeriod,
+    };
+    let opts =
+        SimOptions::new(args.duration, record).map_err(|e| anyhow!("--duration/--every: {e}"))?;
+    let tr = simulate(&model, &exp, &opts);
+    let mut w = csv::Writer::from_writer(out);
+    w.write_record(["t", "x", "v", "u", "friction"])?;
+    for i in 0..tr.len() {
+        w.write_record(
+            [
+                tr.t_s[i],
+                tr.x_m[i],
+                tr.v_mps[i],
+                tr.u_n[i],
+                tr.friction_n[i],
+            ]
+            .map(|v| format!("{v}")),
+        )?;
+    }
+    w.flush().context("writing the CSV")?;
+    Ok(())
+}
+
+/// Arguments of `limit-cycle`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct LimitCycleArgs {
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Experiment metadata JSON with a pid law.
+    #[arg(long)]
+    pub meta: PathBuf,
+    /// Number of map points over [0.25, 1.1] x_H.
+    #[arg(long, default_value_t = MapOptions::default().points)]
+    pub points: usize,
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run_limit_cycle(args: &LimitCycleArgs, out: &mut dyn Write) -> anyhow::Result<()> {
+    let model_text = super::read_file(&args.model)?;
+    let model = wire::parse_model_json(&model_text)
+        .map_err(|e| anyhow!("{}: {e}", args.model.display()))?;
+    let exp = load_experiment(&args.meta)?;
+    let opts = MapOptions {
+        points: args.points,
+        ..MapOptions::default()
+    };
+    let p = predict(&model, &exp, &opts).map_err(|e| anyhow!("{}: {e}", args.meta.display()))?;
+    if args.json {
+        let doc = json!({
+            "map": p.map.iter().map(|(a, b)| [a, b]).collect::<Vec<_>>(),
+            "fit": {"a0": p.fit.a0, "a1": p.fit.a1, "a2": p.fit.a2, "max_residual_m": p.fit.max_residual_m},
+            "fixed_point_m": p.fixed_point_m,
+            "delta_m": p.delta_m,
+            "slope": p.slope,
+            "stable": p.stable,
+            "simulated_fixed_point_m": p.simulated_fixed_point_m,
+            "x_high_m": p.x_high_m,
+            "notes": p.notes,
+        });
+        serde_json::to_writer_pretty(&mut *out, &doc)?;
+        writeln!(out)?;
+        return Ok(());
+    }
+    writeln!(
+        out,
+        "iteration map over [{:.4}, {:.4}] m ({} points)",
+        p.map.first().map_or(0.0, |m| m.0),
+        p.map.last().map_or(0.0, |m| m.0),
+        p.map.len()
+    )?;
+    for (a, b) in &p.map {
+        writeln!(out, "  x_i {a:.5}  ->  x_i+1 {b:.5}")?;
+    }
+    writeln!(
+        out,
+        "fit: x_i+1 = {:.6} + {:.6} x + {:.6} x^2 (max residual {:.2e} m)",
+        p.fit.a0, p.fit.a1, p.fit.a2, p.fit.max_residual_m
+    )?;
+    writeln!(
+        out,
+        "fixed point {:.5} ± {:.5} m, slope {:.4} ({})",
+        p.fixed_point_m,
+        p.delta_m,
+        p.slope,
+        if p.stable { "stable" } else { "unstable" }
+    )?;
+    if let Some(s) = p.simulated_fixed_point_m {
+        writeln!(out, "fixed point of the simulated map: {s:.5} m")?;
+    }
+    for n in &p.notes {
+        writeln!(out, "note: {n}")?;
+    }
+    Ok(())
+}
