@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# Load benchmark: a release build on SQLite, 64 concurrent clients uploading
+# (1) a 1920-row trace, (2) Table 3.1's sticking limits. Reports uploads/s
+# and p50/p99 latency. Targets only 127.0.0.1; every run is bounded in time.
+#
+#   bash scripts/load/run.sh [CLIENTS=64] [SECONDS=15]
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+CLIENTS="${1:-64}"
+SECONDS_PER_RUN="${2:-15}"
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-target}"
+
+cargo build --release -q -p stickslip-server --bin stickslip --example load
+BIN="$CARGO_TARGET_DIR/release/stickslip"
+LOAD="$CARGO_TARGET_DIR/release/examples/load"
+
+WORK="$(mktemp -d)"
+SERVER_PID=""
+cleanup() {
+    if [ -n "$SERVER_PID" ]; then kill -TERM "$SERVER_PID" 2>/dev/null || true; wait "$SERVER_PID" 2>/dev/null || true; fi
+    rm -rf "$WORK"
+}
+trap cleanup EXIT
+
+DB="sqlite://$WORK/load.sqlite"
+TOKEN="$("$BIN" token create --lab load --database-url "$DB" 2>/dev/null | tail -1)"
+STICKSLIP_LOG_FORMAT=json RUST_LOG=warn "$BIN" serve --bind 127.0.0.1:0 --database-url "$DB" >"$WORK/out" 2>"$WORK/err" &
+SERVER_PID=$!
+for _ in $(seq 1 100); do grep -q '^listening on ' "$WORK/out" 2>/dev/null && break; sleep 0.1; done
+BASE="$(sed -n 's/^listening on //p' "$WORK/out" | head -1)"
+[ -n "$BASE" ] || { echo "server did not start" >&2; cat "$WORK/err" >&2; exit 1; }
+
+RIG="$(curl -sf -X POST "$BASE/v1/rigs" -H "Authorization: Bearer $TOKEN" -H 'content-type: application/json' \
+    --data-binary @- <<'JSON' | sed -n 's/.*"id":"\([^"]*\)".*/\1/p'
+{"name":"load","mass_kg":1.375,
+ "controller":{"law":"pid","implementation":"sampled","kp":20.0,"kd":0.5,"ki":40.0,"rate_hz":200.0,
+               "position_filter_samples":0,"derivative_filter_samples":0,"force_limit_n":7.6},
+ "quantization":{"position_m":0.000245,"force_n":0.0037,"force_rounding":"floor"}}
+JSON
+)"
+[ -n "$RIG" ] || { echo "could not create a rig" >&2; exit 1; }
+
+TRACE=examples/trace-rig-8hz.csv
+ROWS=$(( $(grep -cv '^\s*$' "$TRACE") - 1 ))
+echo "server $BASE (SQLite WAL), $CLIENTS clients, ${SECONDS_PER_RUN}s per run, $(nproc) cores"
+echo -n "trace uploads ($ROWS rows):        "
+"$LOAD" "$BASE/v1/rigs/$RIG/traces" "$TOKEN" "$TRACE" text/csv "$CLIENTS" "$SECONDS_PER_RUN"
+echo -n "sticking-limit uploads (10 rows): "
+"$LOAD" "$BASE/v1/rigs/$RIG/sticking-limits" "$TOKEN" examples/table-3-1.csv text/csv "$CLIENTS" "$SECONDS_PER_RUN"
