@@ -753,7 +753,7 @@ impl Run<'_> {
             }
             *sb
         };
-        if total % 16 == 0 {
+        if total.is_multiple_of(16) {
             (self.control.progress)(&FitProgress {
                 family: self.spec.family,
                 evaluations: total,
@@ -1125,7 +1125,7 @@ fn candidate(
     let used = r
         .iter()
         .zip(ctx.measured.iter().map(Some).chain(std::iter::repeat(None)))
-        .filter(|(_, m)| m.map_or(true, |m| m.is_some()))
+        .filter(|(_, m)| m.is_none_or(|m| m.is_some()))
         .count();
     let dof = used.saturating_sub(k).max(1);
     let mut evals = 1u64;

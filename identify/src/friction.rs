@@ -331,6 +331,7 @@ impl FrictionModel {
         b_minus: f64,
         alpha_mps: f64,
     ) -> Result<Self> {
+        check_static(fs_plus_n, fs_minus_n, alpha_mps)?;
         Self::new(
             Family::Coulomb,
             fs_plus_n,
@@ -351,6 +352,7 @@ impl FrictionModel {
         b_minus: f64,
         alpha_mps: f64,
     ) -> Result<Self> {
+        check_static(fs_plus_n, fs_minus_n, alpha_mps)?;
         Self::new(
             Family::Stiction,
             fs_plus_n,
@@ -375,6 +377,7 @@ impl FrictionModel {
         b_minus: f64,
         alpha_mps: f64,
     ) -> Result<Self> {
+        check_static(fs_plus_n, fs_minus_n, alpha_mps)?;
         Self::new(
             Family::Exponential,
             fs_plus_n,
@@ -493,6 +496,24 @@ impl FrictionModel {
         let u = self.class_u();
         u.plus || u.minus
     }
+}
+
+/// Static levels and the zero band, checked before the curves built from
+/// them so that the error names the level, not a curve.
+fn check_static(fs_plus_n: f64, fs_minus_n: f64, alpha_mps: f64) -> Result<()> {
+    finite("fs_plus_n", fs_plus_n)?;
+    finite("fs_minus_n", fs_minus_n)?;
+    finite("alpha_mps", alpha_mps)?;
+    if !(fs_plus_n > 0.0) {
+        return Err(Error::param("fs_plus_n", "> 0", fs_plus_n));
+    }
+    if !(fs_minus_n < 0.0) {
+        return Err(Error::param("fs_minus_n", "< 0", fs_minus_n));
+    }
+    if !(alpha_mps >= 0.0) {
+        return Err(Error::param("alpha_mps", ">= 0", alpha_mps));
+    }
+    Ok(())
 }
 
 /// Result of the class-U test of eq. 4.10, per direction.

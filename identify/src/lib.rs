@@ -16,6 +16,10 @@
 //! - Model + bounds → [`compensation::design`] and [`compensation::verify`]
 //!   (Chapter 5); model + PID gains → [`limit_cycle::predict`] (§4.3).
 
+// `!(x > 0.0)` is how this crate rejects NaN together with the out-of-range
+// values: the "partial_cmp" spelling clippy suggests would hide that.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod compensation;
 pub mod controller;
 pub mod error;
