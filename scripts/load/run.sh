@@ -40,10 +40,23 @@ JSON
 )"
 [ -n "$RIG" ] || { echo "could not create a rig" >&2; exit 1; }
 
+# Server CPU time (user+system, clock ticks) so far.
+cpu_ticks() { awk '{print $14 + $15}' "/proc/$SERVER_PID/stat"; }
+TICK_HZ="$(getconf CLK_TCK)"
+run() { # label url file
+    local before after out
+    before="$(cpu_ticks)"
+    out="$("$LOAD" "$2" "$TOKEN" "$3" text/csv "$CLIENTS" "$SECONDS_PER_RUN")"
+    after="$(cpu_ticks)"
+    local n
+    n="$(echo "$out" | sed -n 's/.*requests=\([0-9]*\).*/\1/p')"
+    printf '%-34s %s server_cpu_ms_per_request=%s\n' "$1" "$out" \
+        "$(awk -v a="$after" -v b="$before" -v n="$n" -v hz="$TICK_HZ" 'BEGIN { printf "%.2f", (a - b) * 1000 / hz / (n > 0 ? n : 1) }')"
+}
+
 TRACE=examples/trace-rig-8hz.csv
 ROWS=$(( $(grep -cv '^\s*$' "$TRACE") - 1 ))
 echo "server $BASE (SQLite WAL), $CLIENTS clients, ${SECONDS_PER_RUN}s per run, $(nproc) cores"
-echo -n "trace uploads ($ROWS rows):        "
-"$LOAD" "$BASE/v1/rigs/$RIG/traces" "$TOKEN" "$TRACE" text/csv "$CLIENTS" "$SECONDS_PER_RUN"
-echo -n "sticking-limit uploads (10 rows): "
-"$LOAD" "$BASE/v1/rigs/$RIG/sticking-limits" "$TOKEN" examples/table-3-1.csv text/csv "$CLIENTS" "$SECONDS_PER_RUN"
+echo "load average before: $(cut -d' ' -f1-3 /proc/loadavg) (other work on the machine skews the figures)"
+run "trace uploads ($ROWS rows):" "$BASE/v1/rigs/$RIG/traces" "$TRACE"
+run "sticking-limit uploads (10 rows):" "$BASE/v1/rigs/$RIG/sticking-limits" examples/table-3-1.csv

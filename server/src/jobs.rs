@@ -477,3 +477,104 @@ pub async fn worker_loop(ctx: WorkerContext, wake: Arc<Notify>, poll: Duration) 
     }
     tracing::info!(worker = %ctx.owner, "worker stopped");
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::store::{new_id, sqlite::SqliteStore, DatasetKind, NewDataset, NewFit, Rig};
+
+    async fn store() -> (tempfile::TempDir, DynStore) {
+        let dir = tempfile::tempdir().unwrap();
+        let s = SqliteStore::connect(dir.path().join("j.sqlite").to_str().unwrap(), 2)
+            .await
+            .unwrap();
+        (dir, Arc::new(s))
+    }
+
+    async fn queue_fit(
+        s: &DynStore,
+        trace_csv: &str,
+        experiment: &str,
+        budget_ms: i64,
+    ) -> (String, String) {
+        let lab = s.ensure_lab("lab").await.unwrap().id;
+        let rig = Rig {
+            id: new_id(),
+            lab_id: lab.clone(),
+            name: "r".into(),
+            defaults: "{}".into(),
+            created_at_ms: now_ms(),
+        };
+        s.insert_rig(&rig).await.unwrap();
+        let trace = NewDataset {
+            id: new_id(),
+            lab_id: lab.clone(),
+            rig_id: rig.id.clone(),
+            kind: DatasetKind::Trace,
+            content_type: "text/csv".into(),
+            raw_body: trace_csv.as_bytes().to_vec(),
+            metadata_raw: None,
+            experiment: Some(experiment.into()),
+            created_at_ms: now_ms(),
+        };
+        s.insert_dataset(&trace).await.unwrap();
+        let fit = NewFit {
+            id: new_id(),
+            lab_id: lab.clone(),
+            rig_id: rig.id,
+            trace_id: trace.id,
+            sticking_limits_id: None,
+            family: "auto".into(),
+            seed: 1,
+            max_evaluations: 100,
+            time_budget_ms: budget_ms,
+            created_at_ms: now_ms(),
+        };
+        s.insert_fit(&fit).await.unwrap();
+        (lab, fit.id)
+    }
+
+    #[tokio::test]
+    async fn run_one_job_drains_the_queue_and_reports_bad_input() {
+        let (_dir, s) = store().await;
+        let ctx = WorkerContext::standalone(s.clone(), "test-worker", Duration::from_secs(5));
+        assert_eq!(run_one_job(&ctx).await.unwrap(), None, "empty queue");
+        let (lab, id) = queue_fit(&s, "t,x,u\n0,0,0\n", "{\"mass_kg\": -1}", 60_000).await;
+        match run_one_job(&ctx).await.unwrap() {
+            Some(JobOutcome::Failed { fit_id, reason }) => {
+                assert_eq!(fit_id, id);
+                assert!(reason.starts_with("invalid input"), "{reason}");
+            }
+            o => panic!("{o:?}"),
+        }
+        let f = s.get_fit(&lab, &id).await.unwrap().unwrap();
+        assert_eq!(f.status(), FitStatus::Failed);
+        assert!(f.failure.unwrap().starts_with("invalid input"));
+        assert_eq!(run_one_job(&ctx).await.unwrap(), None, "drained");
+        assert!(ctx.registry.is_empty());
+    }
+
+    #[tokio::test]
+    async fn a_fit_cancelled_before_its_claim_is_not_run() {
+        let (_dir, s) = store().await;
+        let ctx = WorkerContext::standalone(s.clone(), "w", Duration::from_secs(5));
+        let (lab, id) = queue_fit(&s, "t,x,u\n0,0,0\n", "{}", 60_000).await;
+        // Claimed by a worker that then died, with a cancel requested meanwhile.
+        s.claim_fit("dead", now_ms() - 10_000, 1)
+            .await
+            .unwrap()
+            .unwrap();
+        assert!(matches!(
+            s.request_cancel(&lab, &id).await.unwrap(),
+            crate::store::CancelOutcome::Requested(_)
+        ));
+        assert_eq!(
+            run_one_job(&ctx).await.unwrap(),
+            Some(JobOutcome::Cancelled { fit_id: id.clone() })
+        );
+        assert_eq!(
+            s.get_fit(&lab, &id).await.unwrap().unwrap().status(),
+            FitStatus::Cancelled
+        );
+    }
+}
