@@ -192,22 +192,10 @@ pub fn require_csv(headers: &HeaderMap) -> Result<String, ApiError> {
 /// Counts the data rows of a CSV text cheaply (non-blank lines after the
 /// header), so that an oversized upload is refused before parsing.
 pub fn count_data_rows(body: &[u8]) -> usize {
-    let mut lines = 0usize;
-    let mut blank = true;
-    for &b in body {
-        if b == b'\n' {
-            if !blank {
-                lines += 1;
-            }
-            blank = true;
-        } else if !b.is_ascii_whitespace() {
-            blank = false;
-        }
-    }
-    if !blank {
-        lines += 1;
-    }
-    lines.saturating_sub(1)
+    body.split(|&b| b == b'\n')
+        .filter(|line| line.iter().any(|b| !b.is_ascii_whitespace()))
+        .count()
+        .saturating_sub(1)
 }
 
 /// 413 when an upload has more rows than allowed.
@@ -249,4 +237,15 @@ pub async fn blocking<T: Send + 'static>(
     tokio::task::spawn_blocking(f)
         .await
         .map_err(ApiError::internal)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn counts_data_rows_skipping_blank_lines() {
+        assert_eq!(super::count_data_rows(b""), 0);
+        assert_eq!(super::count_data_rows(b"t,x,u\n"), 0);
+        assert_eq!(super::count_data_rows(b"t,x,u\r\n0,0,0\r\n\r\n 1,0,0"), 2);
+        assert_eq!(super::count_data_rows(b"\n\nt,x,u\n0,0,0\n  \n"), 1);
+    }
 }
