@@ -246,6 +246,9 @@ struct Param {
     hi: f64,
     log: bool,
     guess: f64,
+    /// Initial simplex step in z: small where the trace pins the parameter
+    /// sharply (the static levels, through the breakaway forces).
+    step: f64,
 }
 
 impl Param {
@@ -295,6 +298,7 @@ fn spec_for(family: Family, levels: &StaticLevels, a: &TraceAnalysis, b_max: f64
                 hi: 1.3 * p,
                 log: false,
                 guess: p,
+                step: 0.3,
             });
             params.push(Param {
                 kind: Kind::FsMinus,
@@ -303,6 +307,7 @@ fn spec_for(family: Family, levels: &StaticLevels, a: &TraceAnalysis, b_max: f64
                 hi: 0.7 * m,
                 log: false,
                 guess: m,
+                step: 0.3,
             });
             (p, m)
         }
@@ -318,6 +323,7 @@ fn spec_for(family: Family, levels: &StaticLevels, a: &TraceAnalysis, b_max: f64
                 hi: 0.9995,
                 log: false,
                 guess: 0.9,
+                step: 0.7,
             });
             params.push(Param {
                 kind: Kind::F0Frac(N),
@@ -326,6 +332,7 @@ fn spec_for(family: Family, levels: &StaticLevels, a: &TraceAnalysis, b_max: f64
                 hi: 0.9995,
                 log: false,
                 guess: 0.9,
+                step: 0.7,
             });
         }
         Family::Exponential => {
@@ -336,6 +343,7 @@ fn spec_for(family: Family, levels: &StaticLevels, a: &TraceAnalysis, b_max: f64
                 hi: 0.95,
                 log: false,
                 guess: 0.1,
+                step: 0.7,
             });
             params.push(Param {
                 kind: Kind::DropFrac(N),
@@ -344,6 +352,7 @@ fn spec_for(family: Family, levels: &StaticLevels, a: &TraceAnalysis, b_max: f64
                 hi: 0.95,
                 log: false,
                 guess: 0.1,
+                step: 0.7,
             });
             params.push(Param {
                 kind: Kind::V0(P),
@@ -352,6 +361,7 @@ fn spec_for(family: Family, levels: &StaticLevels, a: &TraceAnalysis, b_max: f64
                 hi: 2.0,
                 log: true,
                 guess: 0.05,
+                step: 0.7,
             });
             params.push(Param {
                 kind: Kind::V0(N),
@@ -360,6 +370,7 @@ fn spec_for(family: Family, levels: &StaticLevels, a: &TraceAnalysis, b_max: f64
                 hi: 2.0,
                 log: true,
                 guess: 0.05,
+                step: 0.7,
             });
         }
     }
@@ -370,6 +381,7 @@ fn spec_for(family: Family, levels: &StaticLevels, a: &TraceAnalysis, b_max: f64
         hi: b_max,
         log: false,
         guess: 1.0,
+        step: 0.7,
     });
     params.push(Param {
         kind: Kind::B(N),
@@ -378,6 +390,7 @@ fn spec_for(family: Family, levels: &StaticLevels, a: &TraceAnalysis, b_max: f64
         hi: b_max,
         log: false,
         guess: 1.0,
+        step: 0.7,
     });
     Spec {
         family,
@@ -499,7 +512,7 @@ struct Floors {
 }
 
 /// Length of the coarse stage's window (s).
-const COARSE_WINDOW_S: f64 = 80.0;
+const COARSE_WINDOW_S: f64 = 120.0;
 
 fn features(a: &TraceAnalysis, split_s: f64, floors: &Floors) -> [Option<Feature>; N_FEATURES] {
     let mut out = [None; N_FEATURES];
@@ -774,11 +787,12 @@ struct RunResult {
     converged: bool,
 }
 
+/// `step` scales each parameter's own initial simplex step.
 fn run_nelder_mead(run: &Run, z0: Vec<f64>, step: f64, tol: f64, max_iters: u64) -> RunResult {
     let mut simplex = vec![z0.clone()];
     for i in 0..z0.len() {
         let mut v = z0.clone();
-        v[i] += step;
+        v[i] += step * run.spec.params[i].step;
         simplex.push(v);
     }
     let solver = NelderMead::new(simplex)
@@ -813,14 +827,16 @@ fn run_nelder_mead(run: &Run, z0: Vec<f64>, step: f64, tol: f64, max_iters: u64)
 // ---------------------------------------------------------------------------
 // The fit
 
-/// Fits the slipping force (and, if asked, the static levels) to a PID
-/// limit-cycle trace taken with `exp`.
-pub fn fit(
-    trace: &Trace,
-    exp: &Experiment,
-    options: &FitOptions,
-    control: &FitControl,
-) -> Result<FitReport> {
+/// The measured side of a fit: the analysis and the contexts of the coarse
+/// and the full stage.
+struct Prepared<'a> {
+    coarse: Context<'a>,
+    full: Context<'a>,
+    measured: TraceAnalysis,
+    notes: Vec<String>,
+}
+
+fn prepare<'a>(trace: &Trace, exp: &'a Experiment, options: &FitOptions) -> Result<Prepared<'a>> {
     if !matches!(exp.controller.law, Law::Pid) {
         return Err(Error::param(
             "controller.law",
@@ -850,7 +866,7 @@ pub fn fit(
     let full = analyze(trace, &analysis_opts);
 
     // Where the simulation starts.
-    let (start, i0, mut notes) = match exp.initial_state {
+    let (start, i0, notes) = match exp.initial_state {
         Some(s) => (
             Start::Known {
                 x_m: s.x_m,
@@ -965,6 +981,43 @@ pub fn fit(
     };
     let coarse = make_ctx(coarse_s);
     let ctx = make_ctx(full_s);
+    Ok(Prepared {
+        coarse,
+        full: ctx,
+        measured: measured_a,
+        notes,
+    })
+}
+
+/// The chi-square of a given model against a trace (the fit's cost on the
+/// whole trace) and its degrees of freedom: how well, say, Table 4.11's
+/// parameters explain a lab's trace.
+pub fn evaluate(trace: &Trace, exp: &Experiment, model: &FrictionModel) -> Result<(f64, usize)> {
+    let options = FitOptions {
+        alpha_mps: model.alpha_mps(),
+        ..FitOptions::default()
+    };
+    let p = prepare(trace, exp, &options)?;
+    let r = p.full.residuals(model);
+    let used = p.full.measured.iter().filter(|m| m.is_some()).count()
+        + usize::from(p.full.transient.is_some());
+    Ok((chi2(&r), used))
+}
+
+/// Fits the slipping force (and, if asked, the static levels) to a PID
+/// limit-cycle trace taken with `exp`.
+pub fn fit(
+    trace: &Trace,
+    exp: &Experiment,
+    options: &FitOptions,
+    control: &FitControl,
+) -> Result<FitReport> {
+    let Prepared {
+        coarse,
+        full: ctx,
+        measured: measured_a,
+        mut notes,
+    } = prepare(trace, exp, options)?;
 
     let families = options.family.families();
     let starts = options.starts.max(1);
@@ -1010,9 +1063,14 @@ pub fn fit(
                         ^ ((fi as u64) << 32)
                         ^ (s as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
                 );
+                // The static levels are read off the breakaways: start them
+                // there; spread the slipping parameters over their bounds.
                 spec.params
                     .iter()
-                    .map(|_| rng.gen_range(-2.5..2.5))
+                    .map(|p| match p.kind {
+                        Kind::FsPlus | Kind::FsMinus => p.z(p.guess) + rng.gen_range(-0.05..0.05),
+                        _ => rng.gen_range(-2.5..2.5),
+                    })
                     .collect()
             };
             (fi, run_one(&coarse, spec, z0, 1.0, per_run))
@@ -1065,6 +1123,52 @@ pub fn fit(
     }
     let mut candidates = candidates;
     candidates.sort_by(|a, b| a.aic.total_cmp(&b.aic));
+    // The chosen family gets profile intervals: along each parameter the
+    // others are re-optimised, which follows the valleys of correlated
+    // parameters (kinetic level against viscous slope, drop against its
+    // velocity scale) that a slice across them misses.
+    {
+        let fi = families
+            .iter()
+            .position(|&f| f == candidates[0].family)
+            .expect("a fitted family");
+        let spec = &specs[fi];
+        let c = &mut candidates[0];
+        let internal: Vec<f64> = c
+            .parameters
+            .iter()
+            .enumerate()
+            .map(|(i, p)| spec.internal(&spec.params[i], p.value, &c.model))
+            .collect();
+        let z: Vec<f64> = spec
+            .params
+            .iter()
+            .zip(&internal)
+            .map(|(p, &v)| p.z(v))
+            .collect();
+        let threshold = c.cost + 3.84 * c.goodness.reduced_chi2.max(1.0);
+        let (evals, edges) = profile(&ctx, spec, &z, threshold, options.alpha_mps, control);
+        c.evaluations += evals;
+        for (i, (lo_z, hi_z)) in edges.into_iter().enumerate() {
+            let p = &spec.params[i];
+            let (a, b) = (
+                spec.reported(p, p.value(lo_z), &c.model),
+                spec.reported(p, p.value(hi_z), &c.model),
+            );
+            let est = &mut c.parameters[i];
+            est.lower = est.lower.min(a.min(b));
+            est.upper = est.upper.max(a.max(b));
+            let (x, y) = (
+                spec.reported(p, p.lo, &c.model),
+                spec.reported(p, p.hi, &c.model),
+            );
+            let span = (est.upper - est.lower) / (x - y).abs().max(1e-300);
+            if est.identifiable && (span >= 0.5 || lo_z <= -7.9 || hi_z >= 7.9) {
+                est.identifiable = false;
+                est.note = Some("the profile of the cost stays below the 95 % threshold far along this parameter: the trace does not pin it down".into());
+            }
+        }
+    }
     let best = candidates[0].clone();
     if families.len() > 1 {
         notes.push(format!(
@@ -1103,6 +1207,120 @@ pub fn fit(
         static_levels: options.static_levels,
         notes,
     })
+}
+
+/// Profile-likelihood edges in z for every parameter: step outwards along
+/// it, re-optimising the others with a short Nelder-Mead from the previous
+/// step's optimum, until the profiled cost exceeds `threshold`.
+fn profile(
+    ctx: &Context,
+    spec: &Spec,
+    z: &[f64],
+    threshold: f64,
+    alpha: f64,
+    control: &FitControl,
+) -> (u64, Vec<(f64, f64)>) {
+    const OFFSETS: [f64; 5] = [0.15, 0.4, 0.9, 1.9, 3.9];
+    // Iterations of the inner search (about 1.5 evaluations each).
+    const INNER_BUDGET: u64 = 20;
+    let k = z.len();
+    let evals = AtomicU64::new(0);
+    let edge = |i: usize, dir: f64| -> f64 {
+        let mut others: Vec<f64> = (0..k).filter(|&j| j != i).map(|j| z[j]).collect();
+        let mut last = z[i];
+        for off in OFFSETS {
+            if control.cancel.load(Ordering::Relaxed) {
+                break;
+            }
+            let zi = z[i] + dir * off;
+            let full = |o: &[f64]| -> Vec<f64> {
+                let mut v = Vec::with_capacity(k);
+                let mut it = o.iter();
+                for j in 0..k {
+                    v.push(if j == i {
+                        zi
+                    } else {
+                        *it.next().expect("k-1 others")
+                    });
+                }
+                v
+            };
+            let cost_at = |o: &[f64]| -> f64 {
+                evals.fetch_add(1, Ordering::Relaxed);
+                let v = spec.values(&full(o));
+                spec.model_from_values(&v, alpha)
+                    .map(|m| chi2(&ctx.residuals(&m)))
+                    .unwrap_or(MAX_RESIDUAL * MAX_RESIDUAL)
+            };
+            let best = if k == 1 {
+                cost_at(&others)
+            } else {
+                let (c, o) = inner_nelder_mead(&cost_at, others.clone(), spec, i, INNER_BUDGET);
+                others = o;
+                c
+            };
+            // The edge lies between the last accepted step and this one:
+            // report this one, so the interval is rounded outwards.
+            last = zi;
+            if best > threshold {
+                break;
+            }
+        }
+        last
+    };
+    let edges: Vec<(f64, f64)> = (0..k)
+        .into_par_iter()
+        .map(|i| (edge(i, -1.0), edge(i, 1.0)))
+        .collect();
+    (evals.load(Ordering::Relaxed), edges)
+}
+
+/// The profile's inner problem: argmin's Nelder-Mead over the other
+/// parameters, with a small iteration budget.
+struct Inner<'f>(&'f dyn Fn(&[f64]) -> f64);
+
+impl CostFunction for Inner<'_> {
+    type Param = Vec<f64>;
+    type Output = f64;
+    fn cost(&self, x: &Vec<f64>) -> std::result::Result<f64, argmin::core::Error> {
+        Ok((self.0)(x))
+    }
+}
+
+fn inner_nelder_mead(
+    f: &dyn Fn(&[f64]) -> f64,
+    x0: Vec<f64>,
+    spec: &Spec,
+    skip: usize,
+    budget: u64,
+) -> (f64, Vec<f64>) {
+    let steps: Vec<f64> = spec
+        .params
+        .iter()
+        .enumerate()
+        .filter(|(j, _)| *j != skip)
+        .map(|(_, p)| 0.3 * p.step)
+        .collect();
+    let mut simplex = vec![x0.clone()];
+    for (j, st) in steps.iter().enumerate() {
+        let mut v = x0.clone();
+        v[j] += st;
+        simplex.push(v);
+    }
+    let solver = NelderMead::new(simplex)
+        .with_sd_tolerance(0.05)
+        .expect("tolerance is positive");
+    match Executor::new(Inner(f), solver)
+        .configure(|s| s.max_iters(budget))
+        .run()
+    {
+        Ok(r) => {
+            let st = r.state();
+            let x = st.get_best_param().cloned().unwrap_or(x0);
+            (st.get_best_cost(), x)
+        }
+        Err(_) => (f(&x0), x0),
+    }
 }
 
 /// Builds a candidate at `z`: model, goodness and uncertainties from a

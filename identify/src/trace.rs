@@ -136,11 +136,11 @@ pub struct Slip {
     pub start_s: f64,
     pub duration_s: f64,
     pub jump_m: f64,
-    pub fraction_times_s: [f64; 3],
+    pub fraction_times_s: [f64; SLIP_FRACTIONS.len()],
 }
 
 /// The fractions of the jump whose crossing times describe a slip's shape.
-pub const SLIP_FRACTIONS: [f64; 3] = [0.1, 0.5, 0.9];
+pub const SLIP_FRACTIONS: [f64; 6] = [0.03, 0.1, 0.3, 0.5, 0.7, 0.9];
 
 /// The character of the motion.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -266,69 +266,46 @@ pub fn analyze(trace: &Trace, options: &AnalysisOptions) -> TraceAnalysis {
     // most of a stick-slip trace is at rest, so their median is a robust
     // scale. For white noise of sigma s, |dx| has median 0.954 s.
     let q = options.position_quantum_m;
-    let noise_m = options.noise_m.unwrap_or_else(|| {
-        let mut d: Vec<f64> = x.windows(2).map(|w| (w[1] - w[0]).abs()).collect();
-        let from_median = median(&mut d) / 0.954;
-        if q > 0.0 {
-            // Quantized noise below a quantum makes most differences exactly
-            // 0: the median says nothing. The rms of the small differences
-            // (at rest: noise flipping between levels) does.
-            let small: Vec<f64> = d.iter().copied().filter(|&v| v <= 3.0 * q).collect();
-            let rms = (small.iter().map(|v| v * v).sum::<f64>() / small.len().max(1) as f64).sqrt();
-            from_median.max(rms / std::f64::consts::SQRT_2)
-        } else {
-            from_median
+    let min_samples = options.min_stick_samples.max(2);
+    let tolerance = |sigma: f64| {
+        // At rest, successive samples differ by noise and at most one
+        // quantum; 4.5 sigma of a difference (sqrt 2 sigma) keeps false
+        // motion rare.
+        (1.01 * q)
+            .max(4.5 * std::f64::consts::SQRT_2 * sigma)
+            .max(1e-12)
+    };
+    let (noise_m, rest_tol, sticks) = match options.noise_m {
+        Some(sigma) => {
+            let tol = tolerance(sigma);
+            (
+                sigma,
+                tol,
+                find_sticks(t, x, u, tol, min_samples, log_interval_s),
+            )
         }
-    });
-    // At rest, successive samples differ by noise and at most one quantum;
-    // 4.5 sigma of a difference (sqrt 2 sigma) keeps false motion rare.
-    let rest_tol = (1.01 * q)
-        .max(4.5 * std::f64::consts::SQRT_2 * noise_m)
-        .max(1e-12);
-
-    // Plateaus: maximal runs whose spread stays within the tolerance.
-    let mut sticks = Vec::new();
-    let mut i = 0;
-    while i < n {
-        let (mut lo, mut hi) = (x[i], x[i]);
-        let mut j = i + 1;
-        while j < n {
-            let (l2, h2) = (lo.min(x[j]), hi.max(x[j]));
-            if h2 - l2 > rest_tol {
-                break;
-            }
-            lo = l2;
-            hi = h2;
-            j += 1;
+        None => {
+            let mut d: Vec<f64> = x.windows(2).map(|w| (w[1] - w[0]).abs()).collect();
+            let from_median = median(&mut d) / 0.954;
+            let sigma = if q > 0.0 {
+                // Quantized noise below a quantum makes most differences
+                // exactly 0: the median says nothing. The rms of the small
+                // differences (at rest: noise flipping between levels) does.
+                let small: Vec<f64> = d.iter().copied().filter(|&v| v <= 3.0 * q).collect();
+                let rms =
+                    (small.iter().map(|v| v * v).sum::<f64>() / small.len().max(1) as f64).sqrt();
+                from_median.max(rms / std::f64::consts::SQRT_2)
+            } else {
+                from_median
+            };
+            let tol = tolerance(sigma);
+            (
+                sigma,
+                tol,
+                find_sticks(t, x, u, tol, min_samples, log_interval_s),
+            )
         }
-        let end = j - 1;
-        if end + 1 - i >= options.min_stick_samples.max(2) {
-            // A slow passage (the start or end of a slip, where the mass moves
-            // less than the tolerance for a few samples) goes in and out in
-            // the same direction; a stick that ends one motion and starts the
-            // next usually reverses. A pass-through plateau counts as a stick
-            // only if it lasts, which slow slipping cannot.
-            let level = 0.5 * (lo + hi);
-            let dir_in = (i > 0).then(|| (level - x[i - 1]).signum());
-            let dir_out = (end + 1 < n).then(|| (x[end + 1] - level).signum());
-            let pass_through = matches!((dir_in, dir_out), (Some(a), Some(b)) if a == b);
-            let min_pass_s = (0.2f64).max(3.0 * log_interval_s);
-            // A noise spike splits a stick in two: rejoin pieces at one level.
-            let rejoin = sticks
-                .last()
-                .filter(|s: &&Stick| s.end_index + 3 >= i && (s.x_m - level).abs() <= rest_tol)
-                .map(|s| s.start_index);
-            if let Some(first) = rejoin {
-                sticks.pop();
-                sticks.push(make_stick(t, x, u, first, end, rest_tol));
-            } else if !pass_through || t[end] - t[i] >= min_pass_s {
-                sticks.push(make_stick(t, x, u, i, end, rest_tol));
-            }
-            i = end + 1;
-        } else {
-            i += 1;
-        }
-    }
+    };
 
     // Slips between consecutive sticks.
     let mut slips = Vec::new();
@@ -339,7 +316,7 @@ pub fn analyze(trace: &Trace, options: &AnalysisOptions) -> TraceAnalysis {
             continue;
         }
         let start = a.end_s;
-        let mut ft = [0.0; 3];
+        let mut ft = [0.0; SLIP_FRACTIONS.len()];
         for (k, f) in SLIP_FRACTIONS.iter().enumerate() {
             let target = a.x_m + f * jump;
             ft[k] = crossing_time(t, x, a.end_index, b.start_index, target, jump > 0.0)
@@ -431,6 +408,62 @@ pub fn analyze(trace: &Trace, options: &AnalysisOptions) -> TraceAnalysis {
         possible_families,
         notes,
     }
+}
+
+/// Stick plateaus: maximal runs whose spread stays within `rest_tol`.
+fn find_sticks(
+    t: &[f64],
+    x: &[f64],
+    u: &[f64],
+    rest_tol: f64,
+    min_samples: usize,
+    log_interval_s: f64,
+) -> Vec<Stick> {
+    let n = t.len();
+    let mut sticks = Vec::new();
+    let mut i = 0;
+    while i < n {
+        let (mut lo, mut hi) = (x[i], x[i]);
+        let mut j = i + 1;
+        while j < n {
+            let (l2, h2) = (lo.min(x[j]), hi.max(x[j]));
+            if h2 - l2 > rest_tol {
+                break;
+            }
+            lo = l2;
+            hi = h2;
+            j += 1;
+        }
+        let end = j - 1;
+        if end + 1 - i >= min_samples {
+            // A slow passage (the start or end of a slip, where the mass moves
+            // less than the tolerance for a few samples) goes in and out in
+            // the same direction; a stick that ends one motion and starts the
+            // next usually reverses. A pass-through plateau counts as a stick
+            // only if it lasts, which slow slipping cannot.
+            let level = 0.5 * (lo + hi);
+            let dir_in = (i > 0).then(|| (level - x[i - 1]).signum());
+            let dir_out = (end + 1 < n).then(|| (x[end + 1] - level).signum());
+            let pass_through = matches!((dir_in, dir_out), (Some(a), Some(b)) if a == b);
+            let min_pass_s = (0.2f64).max(3.0 * log_interval_s);
+            // A noise spike splits a stick in two: rejoin pieces at one level.
+            let rejoin = sticks
+                .last()
+                .filter(|s: &&Stick| s.end_index + 3 >= i && (s.x_m - level).abs() <= rest_tol)
+                .map(|s| s.start_index);
+            if let Some(first) = rejoin {
+                sticks.pop();
+                sticks.push(make_stick(t, x, u, first, end, rest_tol));
+            } else if !pass_through || t[end] - t[i] >= min_pass_s {
+                sticks.push(make_stick(t, x, u, i, end, rest_tol));
+            }
+            i = end + 1;
+        } else {
+            i += 1;
+        }
+    }
+
+    sticks
 }
 
 fn make_stick(t: &[f64], x: &[f64], u: &[f64], i: usize, end: usize, tol: f64) -> Stick {
