@@ -228,15 +228,25 @@ pub fn normal_quantile(p: f64) -> f64 {
 /// so integrating over that centre ± 14 (or from 0) loses less than 1e-40
 /// of the mass. Adaptive Gauss–Kronrod (7/15) to 1e-14 absolute.
 pub fn noncentral_t_cdf(t: f64, dof: f64, delta: f64) -> f64 {
+    noncentral_t_cdf_pdf(t, dof, delta).0
+}
+
+/// The CDF of [`noncentral_t_cdf`] and the density `dP(T <= t)/dt`
+/// `= E[φ(t u/sqrt(dof) - delta) u/sqrt(dof)]`, integrated on the same
+/// nodes in one adaptive pass (the panels are refined on the CDF's error
+/// estimate; the density only steers Newton steps in
+/// [`noncentral_t_quantile`], whose accuracy is set by the CDF).
+pub fn noncentral_t_cdf_pdf(t: f64, dof: f64, delta: f64) -> (f64, f64) {
     if dof.is_nan() || dof <= 0.0 || t.is_nan() || delta.is_nan() {
-        return f64::NAN;
+        return (f64::NAN, f64::NAN);
     }
     if t == f64::INFINITY {
-        return 1.0;
+        return (1.0, 0.0);
     }
     if t == f64::NEG_INFINITY {
-        return 0.0;
+        return (0.0, 0.0);
     }
+    const INV_SQRT_2PI: f64 = 0.398_942_280_401_432_7;
     let ln_norm = (dof / 2.0 - 1.0) * std::f64::consts::LN_2 + ln_gamma(dof / 2.0);
     let density = |u: f64| {
         if u <= 0.0 {
@@ -244,16 +254,34 @@ pub fn noncentral_t_cdf(t: f64, dof: f64, delta: f64) -> f64 {
         }
         ((dof - 1.0) * u.ln() - 0.5 * u * u - ln_norm).exp()
     };
-    let f = |u: f64| normal_cdf(t * u / dof.sqrt() - delta) * density(u);
+    let inv_sqrt_dof = 1.0 / dof.sqrt();
+    let f = |u: f64| {
+        let d = density(u);
+        let s = u * inv_sqrt_dof;
+        let z = t * s - delta;
+        [
+            normal_cdf(z) * d,
+            INV_SQRT_2PI * (-0.5 * z * z).exp() * s * d,
+        ]
+    };
     let centre = (dof - 0.5).max(0.0).sqrt();
     let lo = (centre - 14.0).max(0.0);
     let hi = centre + 14.0;
-    adaptive_gauss_kronrod(&f, lo, hi, 1e-14, 500).clamp(0.0, 1.0)
+    let [cdf, pdf] = gauss_kronrod_adaptive(&f, lo, hi, 1e-14, 500);
+    (cdf.clamp(0.0, 1.0), pdf.max(0.0))
 }
 
-/// Quantile `t` with `P(T <= t) = p` of the noncentral t distribution:
-/// bracketing, then bisection to a relative width of 1e-12 (the CDF is
-/// monotone, so bisection cannot fail; ~45 CDF evaluations).
+/// Quantile `t` with `P(T <= t) = p` of the noncentral t distribution.
+///
+/// Safeguarded Newton iteration from the normal approximation of
+/// `Z + delta - t sqrt(V/dof)` (Johnson & Welch 1940): each step uses the
+/// CDF and the density from one quadrature pass, and keeps a bracket
+/// `F(lo) < p <= F(hi)` of the points seen; a step that leaves the bracket
+/// (or any step before a bracket exists and the density is not usable) is
+/// replaced by bisection or by doubling outwards, so the monotone CDF
+/// guarantees convergence. Stops when the step, or the bracket, is below a
+/// relative 1e-12 (as the former pure bisection did; typically 4–6 CDF
+/// evaluations instead of ~45).
 pub fn noncentral_t_quantile(p: f64, dof: f64, delta: f64) -> Result<f64> {
     if !(p > 0.0 && p < 1.0) {
         return Err(Error::param("p", "a probability in (0, 1)", p));
@@ -264,39 +292,57 @@ pub fn noncentral_t_quantile(p: f64, dof: f64, delta: f64) -> Result<f64> {
     if !delta.is_finite() {
         return Err(Error::param("delta", "a finite noncentrality", delta));
     }
-    let cdf = |t: f64| noncentral_t_cdf(t, dof, delta);
-    let mut step = 1.0 + delta.abs();
-    let mut lo = delta - step;
-    while cdf(lo) > p {
-        step *= 2.0;
-        lo = delta - step;
-        if step > 1e12 {
-            return Err(Error::Optimizer(
-                "noncentral t quantile: no lower bracket".into(),
-            ));
-        }
+    let tol = |x: f64| 1e-12 * (1.0 + x.abs());
+    // Start: Φ((t - δ) / sqrt(1 + t²/(2ν))) = p, solved for t.
+    let z = normal_quantile(p);
+    let a = 1.0 - z * z / (2.0 * dof);
+    let disc = 1.0 + delta * delta / (2.0 * dof) - z * z / (2.0 * dof);
+    let mut x = if a > 0.1 && disc > 0.0 {
+        (delta + z * disc.sqrt()) / a
+    } else {
+        delta
+    };
+    if !x.is_finite() {
+        x = delta;
     }
-    let mut step = 1.0 + delta.abs();
-    let mut hi = delta + step;
-    while cdf(hi) < p {
-        step *= 2.0;
-        hi = delta + step;
-        if step > 1e12 {
-            return Err(Error::Optimizer(
-                "noncentral t quantile: no upper bracket".into(),
-            ));
-        }
-    }
-    for _ in 0..200 {
-        let mid = 0.5 * (lo + hi);
-        if hi - lo <= 1e-12 * (1.0 + mid.abs()) {
-            break;
-        }
-        if cdf(mid) < p {
-            lo = mid;
+    let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+    let mut spread = 1.0 + delta.abs();
+    for _ in 0..400 {
+        let (f, d) = noncentral_t_cdf_pdf(x, dof, delta);
+        if f < p {
+            lo = x;
         } else {
-            hi = mid;
+            hi = x;
         }
+        let bracketed = lo.is_finite() && hi.is_finite();
+        if bracketed && hi - lo <= tol(0.5 * (lo + hi)) {
+            return Ok(0.5 * (lo + hi));
+        }
+        let newton = x - (f - p) / d;
+        let next = if newton.is_finite() && newton > lo && newton < hi {
+            newton
+        } else if bracketed {
+            0.5 * (lo + hi)
+        } else {
+            // No bracket on one side yet: step outwards, doubling.
+            let n = if lo.is_finite() {
+                lo + spread
+            } else {
+                hi - spread
+            };
+            spread *= 2.0;
+            if spread > 1e12 {
+                return Err(Error::Optimizer(format!(
+                    "noncentral t quantile: no {} bracket",
+                    if lo.is_finite() { "upper" } else { "lower" }
+                )));
+            }
+            n
+        };
+        if (next - x).abs() <= tol(x) {
+            return Ok(next);
+        }
+        x = next;
     }
     Ok(0.5 * (lo + hi))
 }
@@ -340,8 +386,51 @@ pub fn regression_tolerance_factor(dof: f64, h: f64, content: f64, confidence: f
     if !(h > 0.0 && h.is_finite()) {
         return Err(Error::param("h", "a positive leverage", h));
     }
+    let key = [
+        dof.to_bits(),
+        h.to_bits(),
+        content.to_bits(),
+        confidence.to_bits(),
+    ];
+    if let Some(k) = tolerance_cache::get(&key) {
+        return Ok(k);
+    }
     let delta = normal_quantile(content) / h.sqrt();
-    Ok(h.sqrt() * noncentral_t_quantile(confidence, dof, delta)?)
+    let k = h.sqrt() * noncentral_t_quantile(confidence, dof, delta)?;
+    tolerance_cache::put(key, k);
+    Ok(k)
+}
+
+/// Process-wide memo of [`regression_tolerance_factor`], keyed by the bits
+/// of its inputs: the factor is a pure function of them, and the same few
+/// (n, content, confidence) come back with every upload of a table. A
+/// memo, not state: a hit returns exactly what the computation would.
+mod tolerance_cache {
+    use std::collections::HashMap;
+    use std::sync::{Mutex, OnceLock};
+
+    type Key = [u64; 4];
+    /// Beyond this many entries the memo starts afresh (leverages of
+    /// trend bounds vary with the data, so keys are not a small set).
+    const MAX_ENTRIES: usize = 4096;
+
+    fn map() -> &'static Mutex<HashMap<Key, f64>> {
+        static MAP: OnceLock<Mutex<HashMap<Key, f64>>> = OnceLock::new();
+        MAP.get_or_init(Default::default)
+    }
+
+    pub(super) fn get(key: &Key) -> Option<f64> {
+        map().lock().ok()?.get(key).copied()
+    }
+
+    pub(super) fn put(key: Key, k: f64) {
+        if let Ok(mut m) = map().lock() {
+            if m.len() >= MAX_ENTRIES {
+                m.clear();
+            }
+            m.insert(key, k);
+        }
+    }
 }
 
 /// Globally adaptive Gauss–Kronrod (G7/K15) quadrature of `f` on `[a, b]`,
@@ -356,9 +445,21 @@ pub fn adaptive_gauss_kronrod(
     abs_tol: f64,
     max_panels: usize,
 ) -> f64 {
+    gauss_kronrod_adaptive(&|x| [f(x)], a, b, abs_tol, max_panels)[0]
+}
+
+/// [`adaptive_gauss_kronrod`] of several integrands sharing their nodes:
+/// the panels are refined on the error estimate of the first component.
+fn gauss_kronrod_adaptive<const N: usize>(
+    f: &dyn Fn(f64) -> [f64; N],
+    a: f64,
+    b: f64,
+    abs_tol: f64,
+    max_panels: usize,
+) -> [f64; N] {
     // QUADPACK's constants, verbatim (more digits than f64 keeps).
     #[allow(clippy::excessive_precision)]
-    fn panel(f: &dyn Fn(f64) -> f64, a: f64, b: f64) -> (f64, f64) {
+    fn panel<const N: usize>(f: &dyn Fn(f64) -> [f64; N], a: f64, b: f64) -> ([f64; N], f64) {
         // Nodes and weights of QUADPACK's qk15.
         const XGK: [f64; 8] = [
             0.991_455_371_120_812_639_206_854_697_526_329,
@@ -390,23 +491,33 @@ pub fn adaptive_gauss_kronrod(
         let c = 0.5 * (a + b);
         let h = 0.5 * (b - a);
         let fc = f(c);
-        let mut k = WGK[7] * fc;
-        let mut g = WG[3] * fc;
+        let mut k = [0.0; N];
+        let mut g = 0.0;
+        for i in 0..N {
+            k[i] = WGK[7] * fc[i];
+        }
+        g += WG[3] * fc[0];
         for j in 0..7 {
             let dx = h * XGK[j];
-            let s = f(c - dx) + f(c + dx);
-            k += WGK[j] * s;
+            let (l, r) = (f(c - dx), f(c + dx));
+            for i in 0..N {
+                k[i] += WGK[j] * (l[i] + r[i]);
+            }
             if j % 2 == 1 {
-                g += WG[j / 2] * s;
+                g += WG[j / 2] * (l[0] + r[0]);
             }
         }
-        (k * h, (k - g).abs() * h)
+        let err = (k[0] - g).abs() * h;
+        for v in &mut k {
+            *v *= h;
+        }
+        (k, err)
     }
     // Start from a few panels so that a narrow peak cannot slip between nodes.
     const START: usize = 8;
     let w = (b - a) / START as f64;
-    // (left, right, integral, error)
-    let mut panels: Vec<(f64, f64, f64, f64)> = (0..START)
+    // (left, right, integrals, error)
+    let mut panels: Vec<(f64, f64, [f64; N], f64)> = (0..START)
         .map(|i| {
             let (l, r) = (a + i as f64 * w, a + (i + 1) as f64 * w);
             let (k, e) = panel(f, l, r);
@@ -433,7 +544,13 @@ pub fn adaptive_gauss_kronrod(
         panels.push((l, m, k1, e1));
         panels.push((m, r, k2, e2));
     }
-    panels.iter().map(|p| p.2).sum()
+    let mut total = [0.0; N];
+    for p in &panels {
+        for (t, v) in total.iter_mut().zip(p.2) {
+            *t += v;
+        }
+    }
+    total
 }
 
 #[cfg(test)]
