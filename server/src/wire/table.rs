@@ -14,6 +14,106 @@ pub(crate) fn for_each_record(
     max_rows: usize,
     mut each: impl FnMut(usize, usize, &[f64]) -> Result<(), WireError>,
 ) -> Result<usize, WireError> {
+    // Fast path for the common file (no quotes, `\n` or `\r\n` line ends,
+    // every row well formed): split lines and fields by hand. Anything
+    // else, or any problem at all, goes to the `csv` reader below, which
+    // finds and names it. Rows reach `each` only once the whole file has
+    // parsed, so the fallback never repeats a call.
+    if let Some(parsed) = parse_plain(text, expected, max_rows) {
+        let width = expected.len();
+        for (i, line) in parsed.lines.iter().enumerate() {
+            each(*line, i + 1, &parsed.values[i * width..(i + 1) * width])?;
+        }
+        return Ok(parsed.lines.len());
+    }
+    for_each_record_csv(text, expected, max_rows, each)
+}
+
+/// What [`parse_plain`] read: the line of each data row, and the values
+/// row after row in the order of `expected`.
+struct Plain {
+    lines: Vec<usize>,
+    values: Vec<f64>,
+}
+
+/// Reads the table the way the `csv` reader (`flexible`, default CRLF
+/// terminator, fields trimmed) would, when that is simple: `None` if the
+/// text has a quote or a lone `\r`, or if anything is wrong with it (a bad
+/// header, field count or number, no rows, too many rows).
+fn parse_plain(text: &str, expected: &[&str], max_rows: usize) -> Option<Plain> {
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    let bytes = text.as_bytes();
+    if bytes.contains(&b'"') {
+        return None;
+    }
+    let width = expected.len();
+    let mut index: Vec<usize> = Vec::new();
+    let mut lines = Vec::new();
+    let mut values = Vec::with_capacity(width * (bytes.len() / 16 + 1));
+    let mut row = vec![0.0; width];
+    let mut header_seen = false;
+    for (i, line) in text.split('\n').enumerate() {
+        let line = line.strip_suffix('\r').unwrap_or(line);
+        if line.is_empty() {
+            continue; // the csv reader skips empty lines too
+        }
+        if line.as_bytes().contains(&b'\r') {
+            return None; // a lone CR ends a record for the csv reader
+        }
+        if !header_seen {
+            header_seen = true;
+            let names: Vec<&str> = line.split(',').map(str::trim).collect();
+            if names.len() != width {
+                return None;
+            }
+            // Column of the file holding each value of a row (in `expected` order).
+            index = vec![usize::MAX; width];
+            for (pos, name) in names.iter().enumerate() {
+                let j = expected.iter().position(|e| e == name)?;
+                if index[j] != usize::MAX {
+                    return None;
+                }
+                index[j] = pos;
+            }
+            continue;
+        }
+        if lines.len() >= max_rows {
+            return None;
+        }
+        let mut fields = 0;
+        for (pos, field) in line.split(',').enumerate() {
+            if pos >= width {
+                return None;
+            }
+            let field = field.trim();
+            if field.is_empty() {
+                return None;
+            }
+            match field.parse::<f64>() {
+                Ok(v) if v.is_finite() => row[pos] = v,
+                _ => return None,
+            }
+            fields += 1;
+        }
+        if fields != width {
+            return None;
+        }
+        values.extend(index.iter().map(|&pos| row[pos]));
+        lines.push(i + 1);
+    }
+    if lines.is_empty() {
+        return None;
+    }
+    Some(Plain { lines, values })
+}
+
+/// The general reader (quotes, lone `\r`, and every error message).
+fn for_each_record_csv(
+    text: &str,
+    expected: &[&str],
+    max_rows: usize,
+    mut each: impl FnMut(usize, usize, &[f64]) -> Result<(), WireError>,
+) -> Result<usize, WireError> {
     let want = expected.join(",");
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     if text.trim().is_empty() {
@@ -26,16 +126,26 @@ pub(crate) fn for_each_record(
     let mut reader = csv::ReaderBuilder::new()
         .has_headers(true)
         .flexible(true)
-        .trim(csv::Trim::All)
         .from_reader(text.as_bytes());
+    // Names and fields are trimmed here rather than by `csv::Trim::All`,
+    // which rebuilds every record (7x the cost of the parse itself).
+    // `str::trim` is the same Unicode trim that `Trim::All` applies.
     let headers = reader
         .headers()
         .map_err(|e| csv_error(&e, "cannot read the header"))?
         .clone();
-    let header_line = headers.position().map(|p| p.line() as usize).unwrap_or(1);
+    // The csv reader's own line count is one short per earlier `\r\n`
+    // (it counts the `\n` of a CRLF only as the next record starts), so
+    // lines are counted here from byte offsets.
+    let mut lines = LineCounter::new(text.as_bytes());
+    let header_line = headers
+        .position()
+        .map(|p| lines.line_at(p.byte()))
+        .unwrap_or(1);
+    let names: Vec<&str> = headers.iter().map(str::trim).collect();
     // Column position in the file of each expected column.
     let mut index = vec![None; expected.len()];
-    for (pos, name) in headers.iter().enumerate() {
+    for (pos, &name) in names.iter().enumerate() {
         match expected.iter().position(|e| *e == name) {
             Some(j) if index[j].is_some() => {
                 return Err(WireError::csv(
@@ -66,7 +176,7 @@ pub(crate) fn for_each_record(
             format!(
                 "missing column {} in the header {:?}: expected exactly the columns {want} (in any order)",
                 expected[j],
-                headers.iter().collect::<Vec<_>>().join(",")
+                names.join(",")
             ),
         ));
     }
@@ -86,7 +196,7 @@ pub(crate) fn for_each_record(
         rows += 1;
         let line = record
             .position()
-            .map(|p| p.line() as usize)
+            .map(|p| lines.line_at(p.byte()))
             .unwrap_or(rows + 1);
         if rows > max_rows {
             return Err(WireError::csv_at(
@@ -109,7 +219,7 @@ pub(crate) fn for_each_record(
             ));
         }
         for (j, &pos) in index.iter().enumerate() {
-            let field = &record[pos];
+            let field = record[pos].trim();
             values[j] = parse_number(field)
                 .map_err(|m| WireError::csv_at(line, rows, Some(expected[j]), m))?;
         }
@@ -123,6 +233,40 @@ pub(crate) fn for_each_record(
         ));
     }
     Ok(rows)
+}
+
+/// 1-based line numbers of increasing byte offsets, counted incrementally.
+struct LineCounter<'a> {
+    bytes: &'a [u8],
+    pos: usize,
+    line: usize,
+}
+
+impl<'a> LineCounter<'a> {
+    fn new(bytes: &'a [u8]) -> Self {
+        LineCounter {
+            bytes,
+            pos: 0,
+            line: 1,
+        }
+    }
+
+    /// The line of the first byte at or after `byte` that is not part of a
+    /// line end (a record's position can sit on the terminator before it).
+    fn line_at(&mut self, byte: u64) -> usize {
+        let mut start = (byte as usize).min(self.bytes.len());
+        while start < self.bytes.len() && matches!(self.bytes[start], b'\r' | b'\n') {
+            start += 1;
+        }
+        if start >= self.pos {
+            self.line += self.bytes[self.pos..start]
+                .iter()
+                .filter(|&&b| b == b'\n')
+                .count();
+            self.pos = start;
+        }
+        self.line
+    }
 }
 
 /// A finite number, or what was wrong with the field.
@@ -144,4 +288,63 @@ fn csv_error(e: &csv::Error, what: &str) -> WireError {
         _ => e.to_string(),
     };
     WireError::csv(line, None, format!("{what}: {detail}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rows(
+        text: &str,
+        f: impl Fn(&str, &[&str], usize, &mut Vec<(usize, usize, Vec<f64>)>) -> Result<usize, WireError>,
+    ) -> Result<Vec<(usize, usize, Vec<f64>)>, String> {
+        let mut out = Vec::new();
+        f(text, &["t", "x", "u"], 5, &mut out).map_err(|e| e.to_string())?;
+        Ok(out)
+    }
+
+    #[test]
+    fn plain_path_reads_exactly_what_the_csv_reader_reads() {
+        let fast = |t: &str, e: &[&str], m: usize, out: &mut Vec<(usize, usize, Vec<f64>)>| {
+            for_each_record(t, e, m, |l, r, v| {
+                out.push((l, r, v.to_vec()));
+                Ok(())
+            })
+        };
+        let slow = |t: &str, e: &[&str], m: usize, out: &mut Vec<(usize, usize, Vec<f64>)>| {
+            for_each_record_csv(t, e, m, |l, r, v| {
+                out.push((l, r, v.to_vec()));
+                Ok(())
+            })
+        };
+        for text in [
+            "t,x,u\n0,1,2\n0.5,1e-3,-2\n",
+            "\u{feff}t,x,u\r\n0,1,2\r\n\r\n1,2,3",
+            "\n\n u , t ,x\n\n 1 , 2 ,3 \n\t4,5,6\t\n",
+            "x,u,t\n1,2,3\n4,5,6\n7,8,9\n10,11,12\n13,14,15\n",
+        ] {
+            assert!(parse_plain(text, &["t", "x", "u"], 5).is_some(), "{text:?}");
+            assert_eq!(rows(text, fast), rows(text, slow), "{text:?}");
+        }
+        // Everything else takes the csv reader, errors included.
+        for text in [
+            "t,x,u\n\"0\",1,2\n",
+            "t,x,u\r0,1,2\r",
+            "t,x,u\n0,1\n",
+            "t,x,u\n0,1,2,3\n",
+            "t,x,u\n0,,2\n",
+            "t,x,u\n0,nan,2\n",
+            "t,x,u\n0,a,2\n",
+            "t,x\n0,1\n",
+            "t,x,u,u\n0,1,2,3\n",
+            "t,x,x\n0,1,2\n",
+            "t,x,u\n",
+            "t,x,u\n   \n",
+            "x,u,t\n1,2,3\n4,5,6\n7,8,9\n10,11,12\n13,14,15\n16,17,18\n",
+            "",
+        ] {
+            assert!(parse_plain(text, &["t", "x", "u"], 5).is_none(), "{text:?}");
+            assert_eq!(rows(text, fast), rows(text, slow), "{text:?}");
+        }
+    }
 }
