@@ -15,7 +15,8 @@
 //!   and every read that takes a lab filters on it (another lab's id reads as
 //!   absent);
 //! - an upload's raw body is inserted (and committed) before anything is
-//!   derived from it; derivations only ever add columns to that row;
+//!   derived from it; derivations go to their own `dataset_results` row
+//!   and never rewrite the raw one;
 //! - a fit's terminal transition (success with its model, failure, release)
 //!   only happens while the caller still holds the lease (`lease_owner`), so a
 //!   worker whose lease expired and was re-claimed cannot overwrite the new

@@ -105,7 +105,11 @@ macro_rules! impl_store {
                 derived: Option<&str>,
                 error: Option<&str>,
             ) -> $crate::store::StoreResult<()> {
-                sqlx::query("UPDATE datasets SET derived = $2, error = $3 WHERE id = $1")
+                // Its own row (see migration 0002): the raw row is never rewritten.
+                sqlx::query(
+                    "INSERT INTO dataset_results (dataset_id, derived, error) VALUES ($1, $2, $3) \
+                     ON CONFLICT (dataset_id) DO UPDATE SET derived = excluded.derived, error = excluded.error",
+                )
                     .bind(id)
                     .bind(derived)
                     .bind(error)
@@ -116,8 +120,9 @@ macro_rules! impl_store {
 
             async fn get_dataset(&self, lab_id: &str, id: &str) -> $crate::store::StoreResult<Option<$crate::store::Dataset>> {
                 sqlx::query_as(
-                    "SELECT id, lab_id, rig_id, kind, content_type, raw_body, metadata_raw, experiment, derived, error, created_at_ms \
-                     FROM datasets WHERE id = $1 AND lab_id = $2",
+                    "SELECT d.id, d.lab_id, d.rig_id, d.kind, d.content_type, d.raw_body, d.metadata_raw, d.experiment, \
+                     r.derived, r.error, d.created_at_ms \
+                     FROM datasets d LEFT JOIN dataset_results r ON r.dataset_id = d.id WHERE d.id = $1 AND d.lab_id = $2",
                 )
                 .bind(id)
                 .bind(lab_id)
