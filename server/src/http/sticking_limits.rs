@@ -96,29 +96,30 @@ pub async fn upload(
         || async move {
             let id = new_id();
             let created_at_ms = now_ms();
-            // The raw body first, verbatim: nothing a rig sends is lost.
-            st.store
-                .insert_dataset(&NewDataset {
-                    id: id.clone(),
-                    lab_id: lab,
-                    rig_id: rig.id.clone(),
-                    kind: DatasetKind::StickingLimits,
-                    content_type,
-                    raw_body: body.to_vec(),
-                    metadata_raw: None,
-                    experiment: None,
-                    created_at_ms,
-                })
-                .await?;
-            let derived = blocking(move || match std::str::from_utf8(&body) {
+            // The raw body first, verbatim: nothing a rig sends is lost. The
+            // estimate runs meanwhile on a blocking thread; its result is only
+            // stored once the raw row is committed.
+            let raw = NewDataset {
+                id: id.clone(),
+                lab_id: lab,
+                rig_id: rig.id.clone(),
+                kind: DatasetKind::StickingLimits,
+                content_type,
+                raw_body: body.to_vec(),
+                metadata_raw: None,
+                experiment: None,
+                created_at_ms,
+            };
+            let derive = blocking(move || match std::str::from_utf8(&body) {
                 Ok(text) => derive_estimate(text),
                 Err(e) => Err(ApiError::invalid_upload(
                     format!("the body is not UTF-8 text: {e}"),
                     Vec::new(),
                 )),
-            })
-            .await?;
-            match derived {
+            });
+            let (inserted, derived) = tokio::join!(st.store.insert_dataset(&raw), derive);
+            inserted?;
+            match derived? {
                 Ok((rows, estimate)) => {
                     st.store
                         .set_dataset_result(&id, Some(&estimate.to_string()), None)

@@ -167,52 +167,59 @@ pub async fn upload(
             let resolved = resolve_experiment(&rig.defaults, metadata_raw.as_deref());
             let id = new_id();
             let created_at_ms = now_ms();
-            // The raw body (and header) first, verbatim: nothing a rig sends is lost.
-            st.store
-                .insert_dataset(&NewDataset {
-                    id: id.clone(),
-                    lab_id: lab,
-                    rig_id: rig.id.clone(),
-                    kind: DatasetKind::Trace,
-                    content_type,
-                    raw_body: body.to_vec(),
-                    metadata_raw: metadata_raw.clone(),
-                    experiment: resolved.as_ref().ok().map(|v| v.to_string()),
-                    created_at_ms,
-                })
-                .await?;
-            let derived = match resolved {
-                Err(e) => Err(e),
-                Ok(experiment) => {
-                    let exp_text = experiment.to_string();
-                    blocking(move || {
-                        let text = std::str::from_utf8(&body).map_err(|e| {
-                            ApiError::invalid_upload(
-                                format!("the body is not UTF-8 text: {e}"),
-                                Vec::new(),
-                            )
-                        })?;
-                        // Validate the metadata on its own first, so its errors name the header.
-                        crate::wire::parse_experiment_json(&exp_text).map_err(|e| {
-                            let mut fe = wire_field_error(&e);
-                            fe.line = None;
-                            ApiError::invalid_upload(
-                                format!(
-                                    "Experiment-Metadata (merged over the rig's defaults): {e}"
-                                ),
-                                vec![fe],
-                            )
-                        })?;
-                        crate::pipeline::analyze_trace(text, &exp_text, max_rows)
-                            .map(|a| (experiment, a))
-                            .map_err(|e| {
-                                ApiError::invalid_upload(e.to_string(), vec![wire_field_error(&e)])
-                            })
-                    })
-                    .await?
+            // The raw body (and header) first, verbatim: nothing a rig sends is
+            // lost. The analysis runs meanwhile on a blocking thread; its result is
+            // only stored once the raw row is committed.
+            let raw = NewDataset {
+                id: id.clone(),
+                lab_id: lab,
+                rig_id: rig.id.clone(),
+                kind: DatasetKind::Trace,
+                content_type,
+                raw_body: body.to_vec(),
+                metadata_raw: metadata_raw.clone(),
+                experiment: resolved.as_ref().ok().map(|v| v.to_string()),
+                created_at_ms,
+            };
+            let derive = async move {
+                match resolved {
+                    Err(e) => Err(e),
+                    Ok(experiment) => {
+                        let exp_text = experiment.to_string();
+                        blocking(move || {
+                            let text = std::str::from_utf8(&body).map_err(|e| {
+                                ApiError::invalid_upload(
+                                    format!("the body is not UTF-8 text: {e}"),
+                                    Vec::new(),
+                                )
+                            })?;
+                            // Validate the metadata on its own first, so its errors name the header.
+                            crate::wire::parse_experiment_json(&exp_text).map_err(|e| {
+                                let mut fe = wire_field_error(&e);
+                                fe.line = None;
+                                ApiError::invalid_upload(
+                                    format!(
+                                        "Experiment-Metadata (merged over the rig's defaults): {e}"
+                                    ),
+                                    vec![fe],
+                                )
+                            })?;
+                            crate::pipeline::analyze_trace(text, &exp_text, max_rows)
+                                .map(|a| (experiment, a))
+                                .map_err(|e| {
+                                    ApiError::invalid_upload(
+                                        e.to_string(),
+                                        vec![wire_field_error(&e)],
+                                    )
+                                })
+                        })
+                        .await
+                    }
                 }
             };
-            match derived {
+            let (inserted, derived) = tokio::join!(st.store.insert_dataset(&raw), derive);
+            inserted?;
+            match derived? {
                 Ok((experiment, analysis)) => {
                     st.store
                         .set_dataset_result(&id, Some(&analysis.to_string()), None)
