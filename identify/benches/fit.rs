@@ -10,31 +10,12 @@ use std::hint::black_box;
 use std::sync::atomic::AtomicBool;
 
 fn rig(initial: bool) -> Experiment {
-    let c = ControllerConfig::new(
-        Law::Pid,
-        Gains {
-            kp: 20.0,
-            kd: 0.5,
-            ki: 40.0,
-        },
-        Implementation::Sampled {
-            rate_hz: 200.0,
-            position_filter_samples: 0.0,
-            derivative_filter_samples: 0.0,
-        },
-        Some(7.6),
-    )
-    .unwrap();
-    Experiment::new(
-        1.375,
-        c,
-        Quantization::RIG,
-        initial.then_some(InitialState {
-            x_m: 0.3,
-            v_mps: 0.0,
-        }),
-    )
-    .unwrap()
+    let exp = Experiment::table_4_10();
+    if initial {
+        exp
+    } else {
+        exp.with_initial_state(None).unwrap()
+    }
 }
 
 fn benches(c: &mut Criterion) {

@@ -7,31 +7,7 @@ use identify::simulate::*;
 use std::hint::black_box;
 
 fn rig_experiment() -> Experiment {
-    let c = ControllerConfig::new(
-        Law::Pid,
-        Gains {
-            kp: 20.0,
-            kd: 0.5,
-            ki: 40.0,
-        },
-        Implementation::Sampled {
-            rate_hz: 200.0,
-            position_filter_samples: 0.0,
-            derivative_filter_samples: 0.0,
-        },
-        Some(7.6),
-    )
-    .unwrap();
-    Experiment::new(
-        1.375,
-        c,
-        Quantization::RIG,
-        Some(InitialState {
-            x_m: 0.3,
-            v_mps: 0.0,
-        }),
-    )
-    .unwrap()
+    Experiment::table_4_10()
 }
 
 pub fn models() -> Vec<(&'static str, FrictionModel)> {

@@ -12,31 +12,7 @@ fn main() {
     let duration_s: f64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(240.0);
     let model =
         FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0).expect("valid model");
-    let c = ControllerConfig::new(
-        Law::Pid,
-        Gains {
-            kp: 20.0,
-            kd: 0.5,
-            ki: 40.0,
-        },
-        Implementation::Sampled {
-            rate_hz: 200.0,
-            position_filter_samples: 0.0,
-            derivative_filter_samples: 0.0,
-        },
-        Some(7.6),
-    )
-    .expect("valid controller");
-    let exp = Experiment::new(
-        1.375,
-        c,
-        Quantization::RIG,
-        Some(InitialState {
-            x_m: 0.3,
-            v_mps: 0.0,
-        }),
-    )
-    .expect("valid experiment");
+    let exp = Experiment::table_4_10();
     let opts = LoggerOptions {
         duration_s,
         log_hz,

@@ -368,3 +368,36 @@ impl Experiment {
         Experiment::new(self.mass_kg, self.controller, self.quantization, s)
     }
 }
+
+impl Experiment {
+    /// The rig of Tables 4.10 and 3.2 under its PID controller: m = 1.375 kg,
+    /// Kp = 20, Kd = 0.5, Ki = 40, sampled at 200 Hz without filters, ±7.6 N,
+    /// the rig's quantization and truncating D/A, from rest at x = 0.3 m.
+    pub fn table_4_10() -> Experiment {
+        let c = ControllerConfig::new(
+            Law::Pid,
+            Gains {
+                kp: 20.0,
+                kd: 0.5,
+                ki: 40.0,
+            },
+            Implementation::Sampled {
+                rate_hz: 200.0,
+                position_filter_samples: 0.0,
+                derivative_filter_samples: 0.0,
+            },
+            Some(7.6),
+        )
+        .expect("Table 4.10's controller is valid");
+        Experiment::new(
+            1.375,
+            c,
+            Quantization::RIG,
+            Some(InitialState {
+                x_m: 0.3,
+                v_mps: 0.0,
+            }),
+        )
+        .expect("Table 4.10's experiment is valid")
+    }
+}

@@ -18,31 +18,7 @@ use identify::simulate::{simulate, Record, SimOptions};
 use identify::synthetic::{rig_trace, LoggerOptions};
 
 fn rig() -> Experiment {
-    let c = ControllerConfig::new(
-        Law::Pid,
-        Gains {
-            kp: 20.0,
-            kd: 0.5,
-            ki: 40.0,
-        },
-        Implementation::Sampled {
-            rate_hz: 200.0,
-            position_filter_samples: 0.0,
-            derivative_filter_samples: 0.0,
-        },
-        Some(7.6),
-    )
-    .unwrap();
-    Experiment::new(
-        1.375,
-        c,
-        Quantization::RIG,
-        Some(InitialState {
-            x_m: 0.3,
-            v_mps: 0.0,
-        }),
-    )
-    .unwrap()
+    Experiment::table_4_10()
 }
 
 /// Largest slip speed per direction in the true motion.
