@@ -220,18 +220,7 @@ impl FrictionModel {
         slip_plus: SlipCurve,
         slip_minus: SlipCurve,
     ) -> Result<Self> {
-        finite("fs_plus_n", fs_plus_n)?;
-        finite("fs_minus_n", fs_minus_n)?;
-        finite("alpha_mps", alpha_mps)?;
-        if !(fs_plus_n > 0.0) {
-            return Err(Error::param("fs_plus_n", "> 0", fs_plus_n));
-        }
-        if !(fs_minus_n < 0.0) {
-            return Err(Error::param("fs_minus_n", "< 0", fs_minus_n));
-        }
-        if !(alpha_mps >= 0.0) {
-            return Err(Error::param("alpha_mps", ">= 0", alpha_mps));
-        }
+        check_static(fs_plus_n, fs_minus_n, alpha_mps)?;
         // Re-validate the curves' signs: they may have been built by hand.
         let slip_plus = SlipCurve::new(
             Direction::Positive,
