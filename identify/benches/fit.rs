@@ -1,11 +1,10 @@
-//! One cost evaluation (a simulator run logged like the trace, plus its
-//! analysis) and a whole `auto` fit of a 240 s rig trace logged at 100 Hz.
+//! One cost evaluation (a simulator run logged like the trace, its
+//! analysis and the feature misfit) and a whole `auto` fit of a 240 s rig trace logged at 100 Hz.
 use criterion::{criterion_group, criterion_main, Criterion};
 use identify::controller::*;
-use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, FitProgress};
+use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, FitProgress, Objective};
 use identify::friction::FrictionModel;
 use identify::synthetic::{rig_trace, LoggerOptions};
-use identify::trace::{analyze, AnalysisOptions};
 use std::hint::black_box;
 use std::sync::atomic::AtomicBool;
 
@@ -27,30 +26,14 @@ fn benches(c: &mut Criterion) {
         skip_s: 30.0,
         seed: 11,
     };
-    // One cost evaluation is this: simulate the window, log it like the
-    // trace, analyze it.
-    c.bench_function("cost_evaluation_240s_100hz", |b| {
-        b.iter(|| {
-            let tr = rig_trace(
-                black_box(&truth),
-                &rig(true),
-                &LoggerOptions {
-                    noise_m: 0.0,
-                    ..log
-                },
-            )
-            .unwrap();
-            black_box(analyze(
-                &tr,
-                &AnalysisOptions {
-                    noise_m: Some(5e-5),
-                    ..AnalysisOptions::for_quantum(0.000245)
-                },
-            ))
-        })
-    });
     let trace = rig_trace(&truth, &rig(true), &log).unwrap();
     let exp = rig(false);
+    // One cost evaluation: simulate the window from the first measured
+    // plateau, log it like the trace, analyze it, compare the features.
+    let objective = Objective::new(&trace, &exp, 0.0).unwrap();
+    c.bench_function("cost_evaluation_240s_100hz", |b| {
+        b.iter(|| black_box(objective.chi2(black_box(&truth))))
+    });
     let mut g = c.benchmark_group("fit");
     g.sample_size(10);
     g.bench_function("auto_240s_100hz", |b| {

@@ -113,7 +113,7 @@ impl Quantization {
 #[inline]
 pub fn quantize_nearest(res: f64, value: f64) -> f64 {
     if res > 0.0 {
-        res * (value / res).round()
+        res * round_half_away(value / res)
     } else {
         value
     }
@@ -123,11 +123,56 @@ pub fn quantize_nearest(res: f64, value: f64) -> f64 {
 pub(crate) fn quantize_output(res: f64, value: f64, rounding: Rounding) -> f64 {
     if res > 0.0 {
         match rounding {
-            Rounding::Nearest => res * (value / res).round(),
-            Rounding::Floor => res * (value / res).floor(),
+            Rounding::Nearest => res * round_half_away(value / res),
+            Rounding::Floor => res * floor(value / res),
         }
     } else {
         value
+    }
+}
+
+/// Below this magnitude every f64 converts to i64 and back exactly through
+/// its integer part.
+const INT_EXACT: f64 = 4.0e15;
+
+/// `f64::floor`, without the libm call that baseline x86-64 (no SSE4.1)
+/// makes for it: quantizing is in every controller period.
+#[inline]
+fn floor(x: f64) -> f64 {
+    if x.abs() < INT_EXACT {
+        let t = x as i64 as f64;
+        if t > x {
+            t - 1.0
+        } else if t == 0.0 {
+            // Keep the sign of a zero, as `floor` does.
+            0.0f64.copysign(x)
+        } else {
+            t
+        }
+    } else {
+        x.floor()
+    }
+}
+
+/// `f64::round` (half away from zero), likewise.
+#[inline]
+fn round_half_away(x: f64) -> f64 {
+    if x.abs() < INT_EXACT {
+        let t = x as i64 as f64;
+        // x - t is exact: |x - t| < 1 and both have x's sign.
+        let f = x - t;
+        if f >= 0.5 {
+            t + 1.0
+        } else if f <= -0.5 {
+            t - 1.0
+        } else if t == 0.0 {
+            // Keep the sign of the zero, as `round` does.
+            0.0f64.copysign(x)
+        } else {
+            t
+        }
+    } else {
+        x.round()
     }
 }
 
@@ -399,5 +444,55 @@ impl Experiment {
             }),
         )
         .expect("Table 4.10's experiment is valid")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fast_floor_and_round_match_std_bit_for_bit() {
+        let mut v = vec![
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.5,
+            -1.5,
+            2.5,
+            -2.5,
+            0.49999999999999994,
+            -0.49999999999999994,
+            1.0,
+            -1.0,
+            3.999999999999999,
+            -3.999999999999999,
+            1e15,
+            -1e15,
+            4.1e15,
+            -4.1e15,
+            f64::MAX,
+            f64::MIN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            1e-300,
+            -1e-300,
+        ];
+        // A quantizer's typical arguments: forces and positions over a quantum.
+        let mut s = 0.123_456_789_f64;
+        for _ in 0..100_000 {
+            s = (s * 9301.0 + 0.49297).fract();
+            v.push((s - 0.5) * 4000.0);
+        }
+        for x in v {
+            assert_eq!(floor(x).to_bits(), x.floor().to_bits(), "floor({x})");
+            assert_eq!(
+                round_half_away(x).to_bits(),
+                x.round().to_bits(),
+                "round({x})"
+            );
+        }
+        assert!(floor(f64::NAN).is_nan() && round_half_away(f64::NAN).is_nan());
     }
 }

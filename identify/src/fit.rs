@@ -628,8 +628,29 @@ impl Context<'_> {
         let mut u = Vec::with_capacity(n);
         let mut k = 0;
         let end = self.log_t[n - 1];
+        let period = sim.period_s();
+        let mut held = false;
         while k < n {
+            if held {
+                // Stuck: run the periods that hold the mass in the
+                // simulator's tight loop, logging the held position.
+                let left = ((end - sim.time_s()) / period).ceil().max(1.0) as u64;
+                let xq = quantize_nearest(q, sim.state().x_m);
+                let log_t = &self.log_t;
+                sim.skip_stuck(left, &mut |p| {
+                    while k < n && log_t[k] < p.t1_s {
+                        t.push(log_t[k]);
+                        x.push(xq);
+                        u.push(p.u_n());
+                        k += 1;
+                    }
+                });
+                if k >= n {
+                    break;
+                }
+            }
             let s = sim.step(&mut |_| {});
+            held = s.stuck;
             let t_next = sim.time_s();
             let x_next = sim.state().x_m;
             while k < n && self.log_t[k] < t_next {
@@ -989,19 +1010,40 @@ fn prepare<'a>(trace: &Trace, exp: &'a Experiment, options: &FitOptions) -> Resu
     })
 }
 
+/// The fit's cost on a whole trace, prepared once (the measured features,
+/// the start on a plateau) and evaluated for any model: what one step of the
+/// search costs, and how well, say, Table 4.11's parameters explain a lab's
+/// trace.
+pub struct Objective<'a> {
+    prepared: Prepared<'a>,
+}
+
+impl<'a> Objective<'a> {
+    pub fn new(trace: &Trace, exp: &'a Experiment, alpha_mps: f64) -> Result<Self> {
+        let options = FitOptions {
+            alpha_mps,
+            ..FitOptions::default()
+        };
+        Ok(Objective {
+            prepared: prepare(trace, exp, &options)?,
+        })
+    }
+
+    /// The chi-square of `model` and the number of features it sums.
+    pub fn chi2(&self, model: &FrictionModel) -> (f64, usize) {
+        let full = &self.prepared.full;
+        let r = full.residuals(model);
+        let used = full.measured.iter().filter(|m| m.is_some()).count()
+            + usize::from(full.transient.is_some());
+        (chi2(&r), used)
+    }
+}
+
 /// The chi-square of a given model against a trace (the fit's cost on the
 /// whole trace) and its degrees of freedom: how well, say, Table 4.11's
 /// parameters explain a lab's trace.
 pub fn evaluate(trace: &Trace, exp: &Experiment, model: &FrictionModel) -> Result<(f64, usize)> {
-    let options = FitOptions {
-        alpha_mps: model.alpha_mps(),
-        ..FitOptions::default()
-    };
-    let p = prepare(trace, exp, &options)?;
-    let r = p.full.residuals(model);
-    let used = p.full.measured.iter().filter(|m| m.is_some()).count()
-        + usize::from(p.full.transient.is_some());
-    Ok((chi2(&r), used))
+    Ok(Objective::new(trace, exp, model.alpha_mps())?.chi2(model))
 }
 
 /// Fits the slipping force (and, if asked, the static levels) to a PID

@@ -68,8 +68,6 @@ struct Curve {
     h: f64,
     g_h: f64,
     h_h: f64,
-    /// RK4 substeps per interval (exponential only).
-    substeps: u32,
 }
 
 /// `G(t) = (1 - exp(-ct)) / c` (→ t as c → 0).
@@ -105,13 +103,6 @@ impl Curve {
         );
         let c = b / mass;
         let linear = df == 0.0;
-        // Lipschitz constant of the right-hand side in w: |g'| <= (b + df/v0)/m.
-        let lip = if linear { c } else { (b + df / v0) / mass };
-        let substeps = if linear {
-            1
-        } else {
-            ((h * lip / 0.15).ceil() as u32).clamp(1, 10_000)
-        };
         Curve {
             f0,
             df,
@@ -122,7 +113,6 @@ impl Curve {
             h,
             g_h: g_of(c, h),
             h_h: h_of(c, h),
-            substeps,
         }
     }
 
@@ -151,6 +141,9 @@ pub struct Plant {
 /// Guard against a transition loop inside one interval (never reached by a
 /// consistent model; a stick and a breakaway take at most four).
 const MAX_TRANSITIONS: usize = 16;
+/// Cap on the RK4 steps of one interval (the stiffest curve the fit allows
+/// needs a few hundred).
+const MAX_RK4_STEPS: usize = 10_000;
 
 impl Plant {
     /// `nominal_dt_s` is the interval the controller holds its force for;
@@ -206,6 +199,11 @@ impl Plant {
 
     /// Friction force (eq. 2.1) in state `s` under applied force `u_n`.
     #[inline]
+    /// `(Fs-, Fs+)`: the band of applied forces that holds the mass.
+    pub fn static_levels_n(&self) -> (f64, f64) {
+        (self.fs_minus, self.fs_plus)
+    }
+
     pub fn friction_n(&self, s: &PlantState, u_n: f64) -> f64 {
         match s.mode {
             Mode::Band => u_n.clamp(self.fs_minus, self.fs_plus),
@@ -268,7 +266,7 @@ impl Plant {
                     let up = sgn * u_n;
                     let xs = sgn * s.x_m;
                     let (w1, x1, t_used, entered) = if curve.linear {
-                        self.slip_linear(curve, w0, xs, up, rem)
+                        self.slip_linear(curve, curve.f0, w0, xs, up, rem)
                     } else {
                         self.slip_rk4(curve, w0, xs, up, rem)
                     };
@@ -294,8 +292,16 @@ impl Plant {
     /// Closed-form motion for a linear curve: `m dw/dt = (u' - f0) - b w`.
     /// Returns (w, x, time used, entered band).
     #[inline]
-    fn slip_linear(&self, c: &Curve, w0: f64, x0: f64, up: f64, rem: f64) -> (f64, f64, f64, bool) {
-        let a = (up - c.f0) * self.inv_m;
+    fn slip_linear(
+        &self,
+        c: &Curve,
+        level: f64,
+        w0: f64,
+        x0: f64,
+        up: f64,
+        rem: f64,
+    ) -> (f64, f64, f64, bool) {
+        let a = (up - level) * self.inv_m;
         let (g, hh) = if rem == c.h {
             (c.g_h, c.h_h)
         } else {
@@ -338,18 +344,36 @@ impl Plant {
     }
 
     /// RK4 with located zero crossing for the exponential family.
+    ///
+    /// The curve is stiff only near w = 0, and only when `v0` is small: its
+    /// Lipschitz constant is `(b + dF e^(-w/v0)/v0)/m`. So each RK4 step is
+    /// sized to the local constant (`h·L <= 0.15`), and once `w > 36 v0`
+    /// (where `dF e^(-w/v0)` is below the rounding of the force) the rest of
+    /// the interval is the linear curve's closed form, used only if it stays
+    /// out there. A fit that wanders to `v0 = 1e-4` would otherwise pay
+    /// hundreds of steps per controller period.
     fn slip_rk4(&self, c: &Curve, w0: f64, x0: f64, up: f64, rem: f64) -> (f64, f64, f64, bool) {
-        let n = if rem == c.h {
-            c.substeps
-        } else {
-            ((c.substeps as f64) * rem / c.h).ceil().max(1.0) as u32
-        };
-        let hs = rem / n as f64;
+        const FLAT: f64 = 36.0;
         // The flow of a 1-D autonomous ODE is monotone, so w can only reach 0
         // when the force at w = 0 decelerates.
         let can_stop = up < c.f0;
-        let (mut w, mut x) = (w0, x0);
-        for i in 0..n {
+        let (mut w, mut x, mut used) = (w0, x0, 0.0);
+        let linear_level = c.f0 - c.df;
+        for _ in 0..MAX_RK4_STEPS {
+            let left = rem - used;
+            if left <= 0.0 {
+                break;
+            }
+            if w > FLAT * c.v0 {
+                let (w1, x1, _, entered) = self.slip_linear(c, linear_level, w, x, up, left);
+                if !entered && w1 > FLAT * c.v0 {
+                    return (w1, x1, rem, false);
+                }
+            }
+            let lip = (c.b + c.df / c.v0 * (-w / c.v0).exp()) * self.inv_m;
+            let max_h = 0.15 / lip.max(1e-300);
+            // Equal steps over what is left rather than one short last step.
+            let hs = left / (left / max_h).ceil().max(1.0);
             let (w1, dx) = self.rk4(c, up, w, hs);
             if can_stop && w1 <= 0.0 {
                 // Newton on the step length tau: phi(tau) = w after RK4(tau),
@@ -369,10 +393,11 @@ impl Plant {
                     tau = next;
                 }
                 let (_, dxt) = self.rk4(c, up, w, tau);
-                return (0.0, x + dxt, hs * i as f64 + tau, true);
+                return (0.0, x + dxt, used + tau, true);
             }
             w = if can_stop { w1 } else { w1.max(0.0) };
             x += dx;
+            used = if hs >= left { rem } else { used + hs };
         }
         (w, x, rem, false)
     }

@@ -140,9 +140,15 @@ impl ControllerState {
         };
         self.e = e;
         self.de = de;
+        self.output(e, de, self.integ)
+    }
+
+    /// The force for filtered error `e`, derivative `de` and integral `integ`.
+    #[inline]
+    fn output(&self, e: f64, de: f64, integ: f64) -> f64 {
         let u = match self.law {
             Law::Pd => self.kp * e + self.kd * de,
-            Law::Pid => self.kp * e + self.kd * de + self.ki * self.integ,
+            Law::Pid => self.kp * e + self.kd * de + self.ki * integ,
             Law::Compensated {
                 fs_plus_tilde_n,
                 fs_minus_tilde_n,
@@ -170,6 +176,40 @@ impl ControllerState {
             u.clamp(-self.limit, self.limit),
             self.rounding,
         )
+    }
+
+    /// With the mass held still at `x_m`, is the controller settled, so that
+    /// every further update keeps `e` and `de` and only the integral grows by
+    /// `e·T`? Then the output is a closed-form function of the step count.
+    fn settled_at(&self, x_m: f64) -> bool {
+        if !self.started {
+            return false;
+        }
+        let raw = -quantize_nearest(self.pos_res, x_m);
+        if self.sampled {
+            let e = self.a_p * raw + (1.0 - self.a_p) * self.e;
+            let de = self.a_d * (e - self.e) / self.period + (1.0 - self.a_d) * self.de;
+            e == self.e && de == 0.0 && self.de == 0.0
+        } else {
+            // The continuous law's derivative is the (zero) measured velocity.
+            raw == self.e && self.de == 0.0
+        }
+    }
+}
+
+/// One period skipped by [`Simulator::skip_stuck`]: the mass held still.
+pub struct HeldPeriod<'c> {
+    pub t0_s: f64,
+    pub t1_s: f64,
+    controller: &'c ControllerState,
+}
+
+impl HeldPeriod<'_> {
+    /// The force applied over the period, as [`Simulator::step`] gives it.
+    #[inline]
+    pub fn u_n(&self) -> f64 {
+        let c = self.controller;
+        c.output(c.e, c.de, c.integ)
     }
 }
 
@@ -282,6 +322,61 @@ impl Simulator {
         // Multiply rather than accumulate, so time does not drift over long runs.
         self.t_s = self.step as f64 * self.period;
         sample
+    }
+
+    /// While the mass is held and the controller has settled, nothing
+    /// changes from one period to the next but the integral: run those
+    /// periods in a tight loop (the integral and a test that the force still
+    /// holds the mass; nothing of the plant), up to `max_steps` and stopping
+    /// before the period that breaks the mass free. Each skipped period goes
+    /// to `on_period`, which can ask for its force. Bit for bit the same as
+    /// [`Simulator::step`] over those periods, with no events (none
+    /// happen). Returns the number of periods skipped: 0 if the mass is not
+    /// held at rest or the controller is still settling.
+    ///
+    /// On the rig's limit cycles the mass is stuck for most of each cycle,
+    /// which is where a fit spends its simulator time.
+    #[inline]
+    pub fn skip_stuck(&mut self, max_steps: u64, on_period: &mut impl FnMut(&HeldPeriod)) -> u64 {
+        if self.state.mode != Mode::Band
+            || self.state.v_mps != 0.0
+            || !self.controller.settled_at(self.state.x_m)
+        {
+            return 0;
+        }
+        let (lo, hi) = self.plant.static_levels_n();
+        let c = &mut self.controller;
+        let (e, de) = (c.e, c.de);
+        // Far enough inside the band that no clamp or rounding of the PID
+        // sum can carry the force out of it (quantizing moves it by at most
+        // one quantum); nearer the edges the exact output decides.
+        let margin = 2.0 * c.force_res + 1e-9 * (lo.abs() + hi.abs());
+        let (safe_lo, safe_hi) = (lo + margin, hi.min(c.limit) - margin);
+        let pid = matches!(c.law, Law::Pid);
+        let mut done = 0;
+        while done < max_steps {
+            // The same operations, in the same order, as `update`.
+            let integ = c.integ + e * c.period;
+            let sum = c.kp * e + c.kd * de + c.ki * integ;
+            let surely_held = pid && sum > safe_lo && sum < safe_hi && sum > -c.limit;
+            if !surely_held {
+                let u = c.output(e, de, integ);
+                if u != u.clamp(lo, hi) {
+                    break;
+                }
+            }
+            c.integ = integ;
+            let t0 = self.t_s;
+            self.step += 1;
+            self.t_s = self.step as f64 * self.period;
+            on_period(&HeldPeriod {
+                t0_s: t0,
+                t1_s: self.t_s,
+                controller: c,
+            });
+            done += 1;
+        }
+        done
     }
 
     /// Held in the band by the static levels under force `u`.
@@ -412,4 +507,53 @@ pub fn run(sim: &mut Simulator, options: &SimOptions) -> Trajectory {
     }
     traj.events = events;
     traj
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::controller::Experiment;
+
+    /// Per-period forces of a run, stepping every period or skipping sticks.
+    fn forces(model: &FrictionModel, exp: &Experiment, skip: bool, n: u64) -> (Vec<f64>, u64) {
+        let mut sim = Simulator::new(model, exp);
+        let mut u = Vec::with_capacity(n as usize);
+        let (mut held, mut skipped) = (false, 0);
+        while (u.len() as u64) < n {
+            if skip && held {
+                let k = sim.skip_stuck(n - u.len() as u64, &mut |p| u.push(p.u_n()));
+                skipped += k;
+                if k > 0 {
+                    continue;
+                }
+            }
+            let s = sim.step(&mut |_| {});
+            held = s.stuck;
+            u.push(s.u_n);
+        }
+        (u, skipped)
+    }
+
+    /// Skipping through a stick is the same motion as stepping through it,
+    /// bit for bit: one changed rounding at a quantum edge would shift a
+    /// breakaway and, on a limit cycle, everything after it.
+    #[test]
+    fn skipping_sticks_reproduces_stepping() {
+        let exp = Experiment::table_4_10();
+        let n = (240.0 / exp.controller.implementation.period_s()) as u64;
+        for model in [
+            FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0).unwrap(),
+            FrictionModel::coulomb(1.744, -1.439, 4.0, 3.0, 0.0).unwrap(),
+            FrictionModel::exponential(1.744, -1.439, 0.35, -0.3, 0.02, -0.03, 4.0, 3.0, 0.0)
+                .unwrap(),
+        ] {
+            let (a, _) = forces(&model, &exp, false, n);
+            let (b, skipped) = forces(&model, &exp, true, n);
+            assert!(
+                skipped > n / 2,
+                "{model:?}: only {skipped} of {n} periods skipped"
+            );
+            assert_eq!(a, b, "{model:?}: skipping changed the forces");
+        }
+    }
 }
