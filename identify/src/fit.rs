@@ -294,8 +294,8 @@ fn spec_for(family: Family, levels: &StaticLevels, a: &TraceAnalysis, b_max: f64
             params.push(Param {
                 kind: Kind::FsPlus,
                 name: "fs_plus_n",
-                lo: 0.7 * p,
-                hi: 1.3 * p,
+                lo: 0.92 * p,
+                hi: 1.08 * p,
                 log: false,
                 guess: p,
                 step: 0.3,
@@ -303,8 +303,8 @@ fn spec_for(family: Family, levels: &StaticLevels, a: &TraceAnalysis, b_max: f64
             params.push(Param {
                 kind: Kind::FsMinus,
                 name: "fs_minus_n",
-                lo: 1.3 * m,
-                hi: 0.7 * m,
+                lo: 1.08 * m,
+                hi: 0.92 * m,
                 log: false,
                 guess: m,
                 step: 0.3,
@@ -1027,6 +1027,33 @@ impl<'a> Objective<'a> {
         Ok(Objective {
             prepared: prepare(trace, exp, &options)?,
         })
+    }
+
+    /// Every residual of `model` (in standard errors), labelled: what a
+    /// misfit consists of.
+    pub fn residuals(&self, model: &FrictionModel) -> Vec<(String, f64)> {
+        let r = self.prepared.full.residuals(model);
+        r.into_iter()
+            .enumerate()
+            .map(|(i, v)| {
+                let label = if i < N_FEATURES {
+                    let g = i / PER_GROUP;
+                    let side = if g < 2 { "x>0" } else { "x<0" };
+                    let half = if g.is_multiple_of(2) { "early" } else { "late" };
+                    let what = match i % PER_GROUP {
+                        0 => "stick count".to_string(),
+                        1 => "stick x".to_string(),
+                        2 => "dwell".to_string(),
+                        3 => "breakaway force".to_string(),
+                        k => format!("slip {:.0} % time", 100.0 * SLIP_FRACTIONS[k - 4]),
+                    };
+                    format!("{side} {half} {what}")
+                } else {
+                    "start-up transient".to_string()
+                };
+                (label, v)
+            })
+            .collect()
     }
 
     /// The chi-square of `model` and the number of features it sums.

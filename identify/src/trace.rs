@@ -472,7 +472,7 @@ fn make_stick(t: &[f64], x: &[f64], u: &[f64], i: usize, end: usize, tol: f64) -
     let xm = median(&mut xs);
     let start_s = if i > 0 { 0.5 * (t[i - 1] + t[i]) } else { t[0] };
     let end_s = if end + 1 < n {
-        0.5 * (t[end] + t[end + 1])
+        departure_time(t, x, i, end, xm, tol).unwrap_or(0.5 * (t[end] + t[end + 1]))
     } else {
         t[end]
     };
@@ -491,14 +491,16 @@ fn make_stick(t: &[f64], x: &[f64], u: &[f64], i: usize, end: usize, tol: f64) -
         }
     });
     let breakaway_force_n = (end + 1 < n).then(|| {
-        // The force ramps while stuck (integral action): extrapolate the
-        // ramp of the plateau's last part to the estimated breakaway time.
-        let k0 = end.saturating_sub(8).max(i);
-        if end > k0 {
+        // The force ramps while stuck (integral action, exactly linear once
+        // the controller has settled): fit the ramp over the plateau up to
+        // the departure and read it there.
+        let last = (i..=end).rev().find(|&k| t[k] < end_s).unwrap_or(end);
+        let k0 = last.saturating_sub(40).max(i + 1).min(last);
+        if last > k0 {
             let (mut st, mut su, mut stt, mut stu) = (0.0, 0.0, 0.0, 0.0);
-            let m = (end - k0 + 1) as f64;
-            for k in k0..=end {
-                let tk = t[k] - t[end];
+            let m = (last - k0 + 1) as f64;
+            for k in k0..=last {
+                let tk = t[k] - t[last];
                 st += tk;
                 su += u[k];
                 stt += tk * tk;
@@ -508,10 +510,10 @@ fn make_stick(t: &[f64], x: &[f64], u: &[f64], i: usize, end: usize, tol: f64) -
             if den > 0.0 {
                 let slope = (m * stu - st * su) / den;
                 let icpt = (su - slope * st) / m;
-                return icpt + slope * (end_s - t[end]);
+                return icpt + slope * (end_s - t[last]);
             }
         }
-        u[end]
+        u[last]
     });
     Stick {
         start_index: i,
@@ -525,6 +527,52 @@ fn make_stick(t: &[f64], x: &[f64], u: &[f64], i: usize, end: usize, tol: f64) -
         u_start_n: u[i],
         breakaway_force_n,
     }
+}
+
+/// When the mass left the plateau at `level` that ends at sample `end`.
+///
+/// From rest under a nearly constant net force the departure is a parabola,
+/// `|x - level| = a (t - t0)^2 / 2`, so `sqrt|x - level|` is a line in t
+/// that crosses zero at t0. Fitting it to the first moving samples (clear of
+/// the noise, before the controller's response bends the motion) gives a
+/// departure time that does not move with the noise level or the logging
+/// rate, as the last sample inside the rest tolerance does. `None` when
+/// fewer than two samples qualify (slow logging): then the midpoint rule.
+fn departure_time(t: &[f64], x: &[f64], i: usize, end: usize, level: f64, tol: f64) -> Option<f64> {
+    let n = t.len();
+    let dir = (x[end + 1] - level).signum();
+    let (lo, hi) = (1.5 * tol, 6.0 * tol);
+    let (mut m, mut st, mut sy, mut stt, mut sty) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    let mut prev = f64::NEG_INFINITY;
+    for k in end + 1..n {
+        let d = dir * (x[k] - level);
+        if d > hi || d < prev {
+            break;
+        }
+        prev = d;
+        if d >= lo {
+            let (tk, y) = (t[k] - t[end], d.sqrt());
+            m += 1.0;
+            st += tk;
+            sy += y;
+            stt += tk * tk;
+            sty += tk * y;
+        }
+    }
+    if m < 2.0 {
+        return None;
+    }
+    let den = m * stt - st * st;
+    if den <= 0.0 {
+        return None;
+    }
+    let slope = (m * sty - st * sy) / den;
+    if slope <= 0.0 {
+        return None;
+    }
+    let icpt = (sy - slope * st) / m;
+    let t0 = t[end] - icpt / slope;
+    Some(t0.clamp(t[i], t[end + 1]))
 }
 
 /// Time at which x crosses `target` between samples `a` and `b`, by linear

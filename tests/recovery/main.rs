@@ -169,12 +169,53 @@ fn assert_levels(truth: &FrictionModel, rep: &identify::fit::FitReport) {
     );
 }
 
+/// The breakaway forces read off a noisy 100 Hz trace are a direct
+/// measurement of Fs: the departure from each plateau is timed from the
+/// motion's parabola, not from the first sample past the noise, so neither
+/// the noise nor the rest tolerance biases them. What is left: the force
+/// quantum (0.0037 N, truncated) and the ramp over a controller period or
+/// two (0.2 N/s × 10 ms), 0.006 N together, about 0.35 % of Fs-.
+#[test]
+fn breakaway_forces_read_the_static_levels_at_100_hz() {
+    let truth = stiction();
+    let tr = rig_trace(
+        &truth,
+        &rig(),
+        &LoggerOptions {
+            duration_s: 240.0,
+            log_hz: 100.0,
+            noise_m: 5e-5,
+            skip_s: 30.0,
+            seed: 11,
+        },
+    )
+    .unwrap();
+    let a = identify::trace::analyze(
+        &tr,
+        &identify::trace::AnalysisOptions::for_quantum(0.000245),
+    );
+    let (p, m) = (
+        a.fs_plus_breakaway_n().unwrap(),
+        a.fs_minus_breakaway_n().unwrap(),
+    );
+    assert!(
+        (p - truth.fs_plus_n()).abs() < 0.006,
+        "Fs+ {p} vs {}",
+        truth.fs_plus_n()
+    );
+    assert!(
+        (m - truth.fs_minus_n()).abs() < 0.006,
+        "Fs- {m} vs {}",
+        truth.fs_minus_n()
+    );
+}
+
 fn stiction() -> FrictionModel {
     FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0).unwrap()
 }
 
 #[test]
-#[ignore = "SPEC recovery tolerance not met yet (static levels 1-2 % off, curve 4 % of Fs): see the fit issue note"]
+#[ignore = "SPEC recovery tolerance not met yet (static levels within 0.7 %, but curve 3.9 % of Fs: a local minimum of a rough cost, the truth costs less): see the fit issue note"]
 fn stiction_on_the_cycle_at_100_hz_static_levels_fitted() {
     let truth = stiction();
     let (rep, rp, rm) = recover(truth, 100.0, true, StaticLevels::Fitted);
@@ -204,8 +245,9 @@ fn stiction_at_8_hz_with_pd_levels_family_and_honest_intervals() {
     assert_intervals_cover(&truth, &rep);
 }
 
+/// Passes with little margin (2.98 % / 2.86 % of Fs): a change of the cost
+/// or the search that moves it is worth a look.
 #[test]
-#[ignore = "SPEC recovery tolerance not met yet (curve RMS 3.0-3.1 % of Fs): see the fit issue note"]
 fn stiction_at_8_hz_with_pd_levels_curve_within_3_percent() {
     let (_, rp, rm) = recover(
         stiction(),
@@ -220,7 +262,7 @@ fn stiction_at_8_hz_with_pd_levels_curve_within_3_percent() {
 }
 
 #[test]
-#[ignore = "SPEC recovery tolerance met only on some seeds (curve near 3 %): see the fit issue note"]
+#[ignore = "SPEC recovery tolerance not met yet (Fs+ 3.7 % off, curve 3.2 % / 4.6 % of Fs): see the fit issue note"]
 fn exponential_on_the_cycle_at_100_hz() {
     let truth =
         FrictionModel::exponential(1.744, -1.439, 0.35, -0.3, 0.02, -0.03, 4.0, 3.0, 0.0).unwrap();
@@ -236,7 +278,7 @@ fn exponential_on_the_cycle_at_100_hz() {
 }
 
 #[test]
-#[ignore = "SPEC recovery tolerance not met yet (start-up Coulomb: static levels 20 % off): see the fit issue note"]
+#[ignore = "SPEC recovery tolerance not met yet (start-up Coulomb: fitted as stiction, Fs+ 20 % off): see the fit issue note"]
 fn coulomb_from_the_start_up_at_100_hz() {
     let truth = FrictionModel::coulomb(1.744, -1.439, 4.0, 3.0, 0.0).unwrap();
     let (rep, rp, rm) = recover(truth, 100.0, false, StaticLevels::Fitted);
