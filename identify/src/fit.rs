@@ -506,6 +506,8 @@ fn kind_of(i: usize) -> FeatureKind {
 
 #[derive(Clone, Copy)]
 struct Floors {
+    /// The position quantum the controller reads with.
+    quantum_m: f64,
     x_m: f64,
     t_s: f64,
     f_n: f64,
@@ -553,7 +555,21 @@ fn features(a: &TraceAnalysis, split_s: f64, floors: &Floors) -> [Option<Feature
                 .filter(|s| s.start_index > 0 && s.breakaway_force_n.is_some())
                 .map(|s| s.dwell_s)
                 .collect();
-            out[g + 2] = stat(&dw, floors.t_s);
+            // While stuck the force ramps at Ki·e, with e the *quantized*
+            // stick position: the dwell of a noise-free simulation moves in
+            // steps of dwell·q/|x| as a parameter moves the stick across a
+            // quantum, while the measured sticks land at spread positions
+            // and average those steps out. That step, uniform over its
+            // phase, is the simulation's own error: q/(|x|·sqrt 12) of it.
+            let dwell_floor = match (out[g + 1], dw.is_empty()) {
+                (Some(x), false) if x.value.abs() > floors.quantum_m => {
+                    let mean = dw.iter().sum::<f64>() / dw.len() as f64;
+                    let quant = mean * floors.quantum_m / (x.value.abs() * 12f64.sqrt());
+                    floors.t_s.hypot(quant)
+                }
+                _ => floors.t_s,
+            };
+            out[g + 2] = stat(&dw, dwell_floor);
             let fb: Vec<f64> = sticks.iter().filter_map(|s| s.breakaway_force_n).collect();
             out[g + 3] = stat(&fb, floors.f_n);
             let slips: Vec<_> = a
@@ -939,6 +955,7 @@ fn prepare<'a>(trace: &Trace, exp: &'a Experiment, options: &FitOptions) -> Resu
         )));
     }
     let floors = Floors {
+        quantum_m: q,
         // The sampled, quantized controller moves stick positions by a
         // quantum or two and times by a controller period from one run to
         // the next: below that a misfit means nothing.
@@ -1104,6 +1121,7 @@ pub fn fit(
         .map(|&f| spec_for(f, &options.static_levels, &measured_a, options.b_max_nspm))
         .collect();
 
+    let balance = slip_balance(&measured_a);
     let run_one = |ctx: &Context, spec: &Spec, z0: Vec<f64>, step: f64, budget: u64| -> RunResult {
         let run = Run {
             ctx,
@@ -1132,15 +1150,7 @@ pub fn fit(
                         ^ ((fi as u64) << 32)
                         ^ (s as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
                 );
-                // The static levels are read off the breakaways: start them
-                // there; spread the slipping parameters over their bounds.
-                spec.params
-                    .iter()
-                    .map(|p| match p.kind {
-                        Kind::FsPlus | Kind::FsMinus => p.z(p.guess) + rng.gen_range(-0.05..0.05),
-                        _ => rng.gen_range(-2.5..2.5),
-                    })
-                    .collect()
+                valley_start(spec, &balance, s, &mut rng)
             };
             (fi, run_one(&coarse, spec, z0, 1.0, per_run))
         })
@@ -1276,6 +1286,77 @@ pub fn fit(
         static_levels: options.static_levels,
         notes,
     })
+}
+
+/// Viscous slopes (N·s/m) the extra starts are spread over.
+const B_SEEDS: [f64; 4] = [0.5, 2.0, 6.0, 20.0];
+
+/// Per direction of motion (positive, negative): the mean slipping force
+/// over the slips, as a magnitude, and their mean speed. A slip starts and
+/// ends at rest, so its mean applied force is its mean friction: for a
+/// linear curve `F_o + b·v̄` exactly. One equation for two unknowns, it
+/// draws the valley along which the kinetic level and the viscous slope
+/// trade off (over the narrow band of speeds a limit cycle reaches).
+fn slip_balance(a: &TraceAnalysis) -> [Option<(f64, f64)>; 2] {
+    let of = |from: Side| {
+        let slips: Vec<_> = a
+            .slips
+            .iter()
+            .filter(|s| s.from_side == from && s.duration_s > 0.0)
+            .collect();
+        if slips.is_empty() {
+            return None;
+        }
+        let n = slips.len() as f64;
+        let f = slips.iter().map(|s| s.mean_force_n.abs()).sum::<f64>() / n;
+        let v = slips
+            .iter()
+            .map(|s| s.jump_m.abs() / s.duration_s)
+            .sum::<f64>()
+            / n;
+        Some((f, v))
+    };
+    // Sticks at x < 0 break away towards positive x.
+    [of(Side::Minus), of(Side::Plus)]
+}
+
+/// Start `s` (>= 1) of a family: the static levels at their breakaway
+/// readings; the slipping curve on the momentum-balance valley at one of
+/// [`B_SEEDS`], so that the starts span the valley a simplex would crawl
+/// along; a little jitter so that no two starts coincide.
+fn valley_start(
+    spec: &Spec,
+    balance: &[Option<(f64, f64)>; 2],
+    s: usize,
+    rng: &mut ChaCha8Rng,
+) -> Vec<f64> {
+    let b = B_SEEDS[(s - 1) % B_SEEDS.len()];
+    let ix = |d: Direction| usize::from(d == Direction::Negative);
+    let fs = |d: Direction| match d {
+        Direction::Positive => spec.fs_plus.abs(),
+        Direction::Negative => spec.fs_minus.abs(),
+    };
+    // The high-speed level the valley asks for, as a fraction of Fs.
+    let level = |d: Direction| balance[ix(d)].map(|(f, v)| (f - b * v) / fs(d));
+    let inside = |p: &Param, v: f64| {
+        let (lo, hi) = (p.lo.min(p.hi), p.lo.max(p.hi));
+        let pad = 0.02 * (hi - lo);
+        p.z(v.clamp(lo + pad, hi - pad))
+    };
+    spec.params
+        .iter()
+        .map(|p| {
+            let jitter = rng.gen_range(-0.1..0.1);
+            jitter
+                + match p.kind {
+                    Kind::FsPlus | Kind::FsMinus => p.z(p.guess),
+                    Kind::B(_) => inside(p, b),
+                    Kind::F0Frac(d) => level(d).map_or(p.z(p.guess), |l| inside(p, l)),
+                    Kind::DropFrac(d) => level(d).map_or(p.z(p.guess), |l| inside(p, 1.0 - l)),
+                    Kind::V0(_) => p.z(p.guess),
+                }
+        })
+        .collect()
 }
 
 /// Profile-likelihood edges in z for every parameter: step outwards along

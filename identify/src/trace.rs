@@ -135,6 +135,10 @@ pub struct Slip {
     pub from_side: Side,
     pub start_s: f64,
     pub duration_s: f64,
+    /// Mean applied force over the slip (N). The mass starts and ends at
+    /// rest, so by the momentum balance this is also the mean slipping
+    /// force over the slip: for a linear curve exactly `F_o + b·jump/T`.
+    pub mean_force_n: f64,
     pub jump_m: f64,
     pub fraction_times_s: [f64; SLIP_FRACTIONS.len()],
 }
@@ -322,10 +326,24 @@ pub fn analyze(trace: &Trace, options: &AnalysisOptions) -> TraceAnalysis {
             ft[k] = crossing_time(t, x, a.end_index, b.start_index, target, jump > 0.0)
                 .map_or(0.0, |tc| tc - start);
         }
+        let end = b.start_s;
+        let (mut su, mut nu) = (0.0, 0usize);
+        for k in a.end_index..=b.start_index.min(n - 1) {
+            if t[k] >= start && t[k] <= end {
+                su += u[k];
+                nu += 1;
+            }
+        }
+        let mean_force_n = if nu > 0 {
+            su / nu as f64
+        } else {
+            0.5 * (u[a.end_index] + u[b.start_index.min(n - 1)])
+        };
         slips.push(Slip {
             from_side: a.side,
             start_s: start,
             duration_s: b.start_s - start,
+            mean_force_n,
             jump_m: jump,
             fraction_times_s: ft,
         });

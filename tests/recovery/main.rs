@@ -215,7 +215,7 @@ fn stiction() -> FrictionModel {
 }
 
 #[test]
-#[ignore = "SPEC recovery tolerance not met yet (static levels within 0.7 %, but curve 3.9 % of Fs: a local minimum of a rough cost, the truth costs less): see the fit issue note"]
+#[ignore = "not met yet: levels within 0.6 % and curve 2.9 % of Fs pass, but the profile interval of F_o+ stops 0.001 N short of the truth: see the fit issue note"]
 fn stiction_on_the_cycle_at_100_hz_static_levels_fitted() {
     let truth = stiction();
     let (rep, rp, rm) = recover(truth, 100.0, true, StaticLevels::Fitted);
@@ -245,8 +245,6 @@ fn stiction_at_8_hz_with_pd_levels_family_and_honest_intervals() {
     assert_intervals_cover(&truth, &rep);
 }
 
-/// Passes with little margin (2.98 % / 2.86 % of Fs): a change of the cost
-/// or the search that moves it is worth a look.
 #[test]
 fn stiction_at_8_hz_with_pd_levels_curve_within_3_percent() {
     let (_, rp, rm) = recover(
@@ -262,7 +260,7 @@ fn stiction_at_8_hz_with_pd_levels_curve_within_3_percent() {
 }
 
 #[test]
-#[ignore = "SPEC recovery tolerance not met yet (Fs+ 3.7 % off, curve 3.2 % / 4.6 % of Fs): see the fit issue note"]
+#[ignore = "SPEC recovery tolerance not met yet (Fs+ 4.2 % off, curve 4.2 % / 2.9 % of Fs): see the fit issue note"]
 fn exponential_on_the_cycle_at_100_hz() {
     let truth =
         FrictionModel::exponential(1.744, -1.439, 0.35, -0.3, 0.02, -0.03, 4.0, 3.0, 0.0).unwrap();
