@@ -1226,7 +1226,15 @@ pub fn fit(
             .map(|(p, &v)| p.z(v))
             .collect();
         let threshold = c.cost + 3.84 * c.goodness.reduced_chi2.max(1.0);
-        let (evals, edges) = profile(&ctx, spec, &z, threshold, options.alpha_mps, control);
+        let (evals, edges) = profile(
+            &ctx,
+            spec,
+            &z,
+            threshold,
+            options.alpha_mps,
+            &balance,
+            control,
+        );
         c.evaluations += evals;
         for (i, (lo_z, hi_z)) in edges.into_iter().enumerate() {
             let p = &spec.params[i];
@@ -1368,6 +1376,7 @@ fn profile(
     z: &[f64],
     threshold: f64,
     alpha: f64,
+    balance: &[Option<(f64, f64)>; 2],
     control: &FitControl,
 ) -> (u64, Vec<(f64, f64)>) {
     const OFFSETS: [f64; 5] = [0.15, 0.4, 0.9, 1.9, 3.9];
@@ -1402,6 +1411,13 @@ fn profile(
                     .map(|m| chi2(&ctx.residuals(&m)))
                     .unwrap_or(MAX_RESIDUAL * MAX_RESIDUAL)
             };
+            // Start the others on the valley: moving a level (or a slope)
+            // alone climbs straight out of it, and a short inner search
+            // would not find its way back.
+            if let Some(j) = valley_partner(spec, i) {
+                let jo = if j < i { j } else { j - 1 };
+                others[jo] = follow_valley(spec, balance, z, j, &full(&others));
+            }
             let best = if k == 1 {
                 cost_at(&others)
             } else {
@@ -1423,6 +1439,71 @@ fn profile(
         .map(|i| (edge(i, -1.0), edge(i, 1.0)))
         .collect();
     (evals.load(Ordering::Relaxed), edges)
+}
+
+/// The parameter that trades off against parameter `i` along the
+/// momentum-balance valley: a direction's slipping level and its slope.
+fn valley_partner(spec: &Spec, i: usize) -> Option<usize> {
+    let d = match spec.params[i].kind {
+        Kind::F0Frac(d) | Kind::DropFrac(d) | Kind::B(d) => d,
+        _ => return None,
+    };
+    let is_level = |k: Kind| matches!(k, Kind::F0Frac(e) | Kind::DropFrac(e) if e == d);
+    let is_slope = |k: Kind| matches!(k, Kind::B(e) if e == d);
+    let want_slope = !matches!(spec.params[i].kind, Kind::B(_));
+    spec.params.iter().position(|p| {
+        if want_slope {
+            is_slope(p.kind)
+        } else {
+            is_level(p.kind)
+        }
+    })
+}
+
+/// z of partner `j` that keeps `level + b·v̄` of the optimum `z_opt` at
+/// the other values of `cur` (SI, per direction; the level is
+/// the kinetic level of stiction or the high-speed level `Fs - dF` of the
+/// exponential family). Unchanged if the trace has no slips that way.
+fn follow_valley(
+    spec: &Spec,
+    balance: &[Option<(f64, f64)>; 2],
+    z_opt: &[f64],
+    j: usize,
+    cur: &[f64],
+) -> f64 {
+    let d = match spec.params[j].kind {
+        Kind::F0Frac(d) | Kind::DropFrac(d) | Kind::B(d) => d,
+        _ => return cur[j],
+    };
+    let Some((_, v_bar)) = balance[usize::from(d == Direction::Negative)] else {
+        return cur[j];
+    };
+    let fs = match d {
+        Direction::Positive => spec.fs_plus.abs(),
+        Direction::Negative => spec.fs_minus.abs(),
+    };
+    let combo = |z: &[f64]| -> (f64, f64) {
+        let (mut level, mut b) = (0.0, 0.0);
+        for (p, &zp) in spec.params.iter().zip(z) {
+            match p.kind {
+                Kind::F0Frac(e) if e == d => level = fs * p.value(zp),
+                Kind::DropFrac(e) if e == d => level = fs * (1.0 - p.value(zp)),
+                Kind::B(e) if e == d => b = p.value(zp),
+                _ => {}
+            }
+        }
+        (level, b)
+    };
+    let (l_opt, b_opt) = combo(z_opt);
+    let target = l_opt + b_opt * v_bar;
+    let (l_now, b_now) = combo(cur);
+    let p = &spec.params[j];
+    match p.kind {
+        Kind::B(_) => p.z(((target - l_now) / v_bar.max(1e-9)).max(0.0)),
+        Kind::F0Frac(_) => p.z((target - b_now * v_bar) / fs),
+        Kind::DropFrac(_) => p.z(1.0 - (target - b_now * v_bar) / fs),
+        _ => cur[j],
+    }
 }
 
 /// The profile's inner problem: argmin's Nelder-Mead over the other

@@ -215,7 +215,6 @@ fn stiction() -> FrictionModel {
 }
 
 #[test]
-#[ignore = "not met yet: levels within 0.6 % and curve 2.9 % of Fs pass, but the profile interval of F_o+ stops 0.001 N short of the truth: see the fit issue note"]
 fn stiction_on_the_cycle_at_100_hz_static_levels_fitted() {
     let truth = stiction();
     let (rep, rp, rm) = recover(truth, 100.0, true, StaticLevels::Fitted);
