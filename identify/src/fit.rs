@@ -422,14 +422,11 @@ impl Spec {
         // [f0, df, v0, b] per direction: index 0 positive, 1 negative.
         let mut c = [[fsp, 0.0, 0.0, 0.0], [fsm, 0.0, 0.0, 0.0]];
         let ix = |d: Direction| usize::from(d == Direction::Negative);
+        let fs = |d: Direction| if d == Direction::Positive { fsp } else { fsm };
         for (p, &v) in self.params.iter().zip(vals) {
             match p.kind {
-                Kind::F0Frac(d) => {
-                    c[ix(d)][0] = v * if d == Direction::Positive { fsp } else { fsm }
-                }
-                Kind::DropFrac(d) => {
-                    c[ix(d)][1] = v * if d == Direction::Positive { fsp } else { fsm }
-                }
+                Kind::F0Frac(d) => c[ix(d)][0] = v * fs(d),
+                Kind::DropFrac(d) => c[ix(d)][1] = v * fs(d),
                 Kind::V0(d) => c[ix(d)][2] = v * d.sign(),
                 Kind::B(d) => c[ix(d)][3] = v,
                 _ => {}
@@ -461,8 +458,7 @@ impl Spec {
     /// Natural value of a parameter as the model reports it (N for levels).
     fn reported(&self, p: &Param, v: f64, model: &FrictionModel) -> f64 {
         match p.kind {
-            Kind::F0Frac(d) => v * model.static_level_n(d),
-            Kind::DropFrac(d) => v * model.static_level_n(d),
+            Kind::F0Frac(d) | Kind::DropFrac(d) => v * model.static_level_n(d),
             Kind::V0(d) => v * d.sign(),
             _ => v,
         }
@@ -1177,7 +1173,29 @@ pub fn fit(
             let mut evals: u64 = mine.iter().map(|r| r.evals).sum();
             let mut iterations: u64 = mine.iter().map(|r| r.iterations).sum();
             let mut converged = mine.iter().all(|r| r.converged);
-            let refined = run_one(&ctx, spec, best.z.clone(), 0.25, per_run);
+            // Stiction is the exponential family's v_o -> 0 limit: its best
+            // start, carried over, is a start the exponential search may not
+            // have found in its larger space.
+            let mut z_start = best.z.clone();
+            if spec.family == Family::Exponential {
+                let nested = specs
+                    .iter()
+                    .position(|s| s.family == Family::Stiction)
+                    .and_then(|si| {
+                        results
+                            .iter()
+                            .filter(|(i, _)| *i == si)
+                            .map(|(_, r)| r)
+                            .min_by(|a, b| a.cost.total_cmp(&b.cost))
+                            .map(|r| stiction_as_exponential(&specs[si], &r.z, spec))
+                    });
+                if let Some(z) = nested {
+                    if cost_at(&coarse, spec, &z, options.alpha_mps) < best.cost {
+                        z_start = z;
+                    }
+                }
+            }
+            let refined = run_one(&ctx, spec, z_start, 0.25, per_run);
             evals += refined.evals;
             iterations += refined.iterations;
             converged &= refined.converged;
@@ -1296,6 +1314,40 @@ pub fn fit(
     })
 }
 
+/// The chi-square of `spec` at `z` on `ctx` (the cap if `z` makes no model).
+fn cost_at(ctx: &Context, spec: &Spec, z: &[f64], alpha: f64) -> f64 {
+    spec.model_from_values(&spec.values(z), alpha)
+        .map(|m| chi2(&ctx.residuals(&m)))
+        .unwrap_or(MAX_RESIDUAL * MAX_RESIDUAL)
+}
+
+/// A stiction point `z_s` as a point of the exponential family: the same
+/// static levels and viscous slopes, the drop `Fs - F_o`, and a velocity
+/// scale well below the slip speeds (the drop done within a few mm/s).
+fn stiction_as_exponential(stiction: &Spec, z_s: &[f64], exponential: &Spec) -> Vec<f64> {
+    let vals = stiction.values(z_s);
+    let find = |k: Kind| {
+        stiction
+            .params
+            .iter()
+            .position(|p| p.kind == k)
+            .map(|i| vals[i])
+    };
+    exponential
+        .params
+        .iter()
+        .map(|p| {
+            let v = match p.kind {
+                Kind::FsPlus | Kind::FsMinus | Kind::B(_) => find(p.kind),
+                Kind::DropFrac(d) => find(Kind::F0Frac(d)).map(|f| 1.0 - f),
+                Kind::V0(_) => Some(3e-3),
+                Kind::F0Frac(_) => None,
+            };
+            v.map_or(0.0, |v| p.z(v.clamp(p.lo.min(p.hi), p.lo.max(p.hi))))
+        })
+        .collect()
+}
+
 /// Viscous slopes (N·s/m) the extra starts are spread over.
 const B_SEEDS: [f64; 4] = [0.5, 2.0, 6.0, 20.0];
 
@@ -1387,6 +1439,7 @@ fn profile(
     let edge = |i: usize, dir: f64| -> f64 {
         let mut others: Vec<f64> = (0..k).filter(|&j| j != i).map(|j| z[j]).collect();
         let mut last = z[i];
+        let (mut over, mut edge_z) = (0, None);
         for off in OFFSETS {
             if control.cancel.load(Ordering::Relaxed) {
                 break;
@@ -1425,14 +1478,24 @@ fn profile(
                 others = o;
                 c
             };
-            // The edge lies between the last accepted step and this one:
-            // report this one, so the interval is rounded outwards.
+            // The edge lies between the last accepted step and the first
+            // one above the threshold after it: report that one, so the
+            // interval is rounded outwards. One step above it is not yet the
+            // edge: the simulated events make the cost rough on the scale
+            // of a step, and a lone spike would cut a valley short.
             last = zi;
             if best > threshold {
-                break;
+                over += 1;
+                edge_z.get_or_insert(zi);
+                if over >= 2 {
+                    break;
+                }
+            } else {
+                over = 0;
+                edge_z = None;
             }
         }
-        last
+        edge_z.unwrap_or(last)
     };
     let edges: Vec<(f64, f64)> = (0..k)
         .into_par_iter()
@@ -1685,11 +1748,11 @@ fn candidate(
             .then(|| "the trace does not pin this parameter down (flat cost along it)".to_string());
         if let Kind::V0(d) = p.kind {
             // v0 shapes a drop that barely exists.
-            let drop = vals
-                .iter()
-                .zip(&spec.params)
-                .find(|(_, q)| q.kind == Kind::DropFrac(d))
-                .map_or(0.0, |(v, _)| *v);
+            let curve = match d {
+                Direction::Positive => model.slip_plus(),
+                Direction::Negative => model.slip_minus(),
+            };
+            let drop = (curve.df_n / model.static_level_n(d)).abs();
             if drop < 0.02 {
                 identifiable = false;
                 note = Some(format!(

@@ -143,6 +143,10 @@ pub struct Slip {
     pub fraction_times_s: [f64; SLIP_FRACTIONS.len()],
 }
 
+/// Smallest jump, in rest tolerances, whose shape (fraction crossing times)
+/// is read.
+pub const SHAPE_MIN_JUMP_TOLS: f64 = 6.0;
+
 /// The fractions of the jump whose crossing times describe a slip's shape.
 pub const SLIP_FRACTIONS: [f64; 6] = [0.03, 0.1, 0.3, 0.5, 0.7, 0.9];
 
@@ -321,7 +325,11 @@ pub fn analyze(trace: &Trace, options: &AnalysisOptions) -> TraceAnalysis {
         }
         let start = a.end_s;
         let mut ft = [0.0; SLIP_FRACTIONS.len()];
-        for (k, f) in SLIP_FRACTIONS.iter().enumerate() {
+        // A slip of a few rest tolerances has no shape to read: its
+        // fraction crossings are quantization steps (and a creeping end of
+        // a converging motion is not even one slip).
+        let shaped = jump.abs() >= SHAPE_MIN_JUMP_TOLS * rest_tol;
+        for (k, f) in SLIP_FRACTIONS.iter().enumerate().filter(|_| shaped) {
             let target = a.x_m + f * jump;
             ft[k] = crossing_time(t, x, a.end_index, b.start_index, target, jump > 0.0)
                 .map_or(0.0, |tc| tc - start);
@@ -471,9 +479,9 @@ fn find_sticks(
                 .map(|s| s.start_index);
             if let Some(first) = rejoin {
                 sticks.pop();
-                sticks.push(make_stick(t, x, u, first, end, rest_tol));
+                sticks.push(make_stick(t, x, u, first, end, rest_tol, log_interval_s));
             } else if !pass_through || t[end] - t[i] >= min_pass_s {
-                sticks.push(make_stick(t, x, u, i, end, rest_tol));
+                sticks.push(make_stick(t, x, u, i, end, rest_tol, log_interval_s));
             }
             i = end + 1;
         } else {
@@ -484,7 +492,15 @@ fn find_sticks(
     sticks
 }
 
-fn make_stick(t: &[f64], x: &[f64], u: &[f64], i: usize, end: usize, tol: f64) -> Stick {
+fn make_stick(
+    t: &[f64],
+    x: &[f64],
+    u: &[f64],
+    i: usize,
+    end: usize,
+    tol: f64,
+    log_interval_s: f64,
+) -> Stick {
     let n = t.len();
     let mut xs: Vec<f64> = x[i..=end].to_vec();
     let xm = median(&mut xs);
@@ -508,7 +524,11 @@ fn make_stick(t: &[f64], x: &[f64], u: &[f64], i: usize, end: usize, tol: f64) -
             Direction::Negative
         }
     });
-    let breakaway_force_n = (end + 1 < n).then(|| {
+    // A stop of a sample or two is a reversal: the force already exceeded
+    // the far static level when the mass stopped, so the force as it leaves
+    // says nothing about that level.
+    let reversal = end_s - start_s < 3.0 * log_interval_s;
+    let breakaway_force_n = (end + 1 < n && !reversal).then(|| {
         // The force ramps while stuck (integral action, exactly linear once
         // the controller has settled): fit the ramp over the plateau up to
         // the departure and read it there.
