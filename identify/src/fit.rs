@@ -625,6 +625,13 @@ enum Start {
 impl Context<'_> {
     /// Simulates the model over the measured window, logged like the trace.
     fn simulated_trace(&self, model: &FrictionModel) -> Option<Trace> {
+        self.simulated_trace_with(model, None)
+    }
+
+    /// [`Context::simulated_trace`] with sensor noise `noise[k]` added to
+    /// logged sample k before it is quantized.
+    fn simulated_trace_with(&self, model: &FrictionModel, noise: Option<&[f64]>) -> Option<Trace> {
+        let dx = |k: usize| noise.map_or(0.0, |n| n[k]);
         let mut sim = match self.start {
             Start::Known { x_m, v_mps } => Simulator::from_state(model, self.exp, x_m, v_mps),
             Start::Plateau {
@@ -647,12 +654,12 @@ impl Context<'_> {
                 // Stuck: run the periods that hold the mass in the
                 // simulator's tight loop, logging the held position.
                 let left = ((end - sim.time_s()) / period).ceil().max(1.0) as u64;
-                let xq = quantize_nearest(q, sim.state().x_m);
+                let xh = sim.state().x_m;
                 let log_t = &self.log_t;
                 sim.skip_stuck(left, &mut |p| {
                     while k < n && log_t[k] < p.t1_s {
                         t.push(log_t[k]);
-                        x.push(xq);
+                        x.push(quantize_nearest(q, xh + dx(k)));
                         u.push(p.u_n());
                         k += 1;
                     }
@@ -671,7 +678,7 @@ impl Context<'_> {
                 let f = ((self.log_t[k] - s.t_s) / (t_next - s.t_s)).clamp(0.0, 1.0);
                 let xi = s.x_m + f * (x_next - s.x_m);
                 t.push(self.log_t[k]);
-                x.push(quantize_nearest(q, xi));
+                x.push(quantize_nearest(q, xi + dx(k)));
                 u.push(s.u_n);
                 k += 1;
             }
@@ -683,6 +690,43 @@ impl Context<'_> {
             return None;
         }
         Trace::new(t, x, u).ok()
+    }
+
+    /// How much sensor noise moves the breakaway readings of `model`'s
+    /// motion, per side `(Fs+, Fs-)`: the noisy readings less the clean
+    /// ones, averaged over a few fixed noise draws of `sigma_m`. The fit
+    /// compares a noisy measured trace with clean simulations, so this is a
+    /// systematic error of the static levels that no statistic of the fit
+    /// shows.
+    fn reading_noise_bias(&self, model: &FrictionModel, sigma_m: f64) -> (f64, f64) {
+        const DRAWS: u64 = 3;
+        let readings = |a: &TraceAnalysis| (a.fs_plus_breakaway_n(), a.fs_minus_breakaway_n());
+        let Some(clean) = self.simulated_trace(model) else {
+            return (0.0, 0.0);
+        };
+        let (cp, cm) = readings(&analyze(&clean, &self.analysis_opts));
+        let normal =
+            rand_distr::Normal::new(0.0, sigma_m.max(f64::MIN_POSITIVE)).expect("sigma > 0");
+        let (mut bp, mut bm, mut np, mut nm) = (0.0, 0.0, 0, 0);
+        for draw in 0..DRAWS {
+            let mut rng = ChaCha8Rng::seed_from_u64(0xB1A5 + draw);
+            let noise: Vec<f64> = (0..self.log_t.len())
+                .map(|_| rand_distr::Distribution::sample(&normal, &mut rng))
+                .collect();
+            let Some(tr) = self.simulated_trace_with(model, Some(&noise)) else {
+                continue;
+            };
+            let (p, m) = readings(&analyze(&tr, &self.analysis_opts));
+            if let (Some(p), Some(c)) = (p, cp) {
+                bp += p - c;
+                np += 1;
+            }
+            if let (Some(m), Some(c)) = (m, cm) {
+                bm += m - c;
+                nm += 1;
+            }
+        }
+        (bp / np.max(1) as f64, bm / nm.max(1) as f64)
     }
 
     fn residuals(&self, model: &FrictionModel) -> Vec<f64> {
@@ -1148,6 +1192,7 @@ pub fn fit(
                 );
                 valley_start(spec, &balance, s, &mut rng)
             };
+            let z0 = calibrate_levels(&coarse, spec, z0, &measured_a, options.alpha_mps);
             (fi, run_one(&coarse, spec, z0, 1.0, per_run))
         })
         .collect();
@@ -1274,6 +1319,27 @@ pub fn fit(
             }
         }
     }
+    // The static levels' intervals also carry the noise's systematic
+    // shift of the breakaway readings (see `reading_noise_bias`), with the
+    // noise read off the trace less its quantization part.
+    {
+        let c = &mut candidates[0];
+        let q = exp.quantization.position_m;
+        let sigma = (measured_a.noise_m.powi(2) - q * q / 12.0).max(0.0).sqrt();
+        if sigma > 0.0 && c.parameters.iter().any(|p| p.name.starts_with("fs_")) {
+            let (bp, bm) = ctx.reading_noise_bias(&c.model, sigma);
+            for p in c.parameters.iter_mut() {
+                let b = match p.name.as_str() {
+                    "fs_plus_n" => bp.abs(),
+                    "fs_minus_n" => bm.abs(),
+                    _ => continue,
+                };
+                p.lower -= b;
+                p.upper += b;
+            }
+            c.evaluations += 4;
+        }
+    }
     let best = candidates[0].clone();
     if families.len() > 1 {
         notes.push(format!(
@@ -1346,6 +1412,54 @@ fn stiction_as_exponential(stiction: &Spec, z_s: &[f64], exponential: &Spec) -> 
             v.map_or(0.0, |v| p.z(v.clamp(p.lo.min(p.hi), p.lo.max(p.hi))))
         })
         .collect()
+}
+
+/// Moves the fitted static levels of start `z0` so that the simulation's
+/// breakaway readings match the measured ones (two steps; a reading moves
+/// one for one with its level). A reading sits above the level by the force
+/// ramp over the departure's lag, which depends on the slipping curve (a
+/// drop that opens slowly leaves slowly): started at the raw reading, the
+/// levels begin that lag too high, and a simplex that has to move them and
+/// the curve together rarely comes back.
+fn calibrate_levels(
+    ctx: &Context,
+    spec: &Spec,
+    mut z0: Vec<f64>,
+    measured: &TraceAnalysis,
+    alpha: f64,
+) -> Vec<f64> {
+    let fitted: Vec<(usize, Param)> = spec
+        .params
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| matches!(p.kind, Kind::FsPlus | Kind::FsMinus))
+        .map(|(i, p)| (i, *p))
+        .collect();
+    if fitted.is_empty() {
+        return z0;
+    }
+    for _ in 0..2 {
+        let Ok(model) = spec.model_from_values(&spec.values(&z0), alpha) else {
+            return z0;
+        };
+        let Some(tr) = ctx.simulated_trace(&model) else {
+            return z0;
+        };
+        let sim = analyze(&tr, &ctx.analysis_opts);
+        for (i, p) in &fitted {
+            let (m, s) = match p.kind {
+                Kind::FsPlus => (measured.fs_plus_breakaway_n(), sim.fs_plus_breakaway_n()),
+                _ => (measured.fs_minus_breakaway_n(), sim.fs_minus_breakaway_n()),
+            };
+            if let (Some(m), Some(s)) = (m, s) {
+                let (lo, hi) = (p.lo.min(p.hi), p.lo.max(p.hi));
+                let pad = 0.02 * (hi - lo);
+                let v = (p.value(z0[*i]) - (s - m)).clamp(lo + pad, hi - pad);
+                z0[*i] = p.z(v);
+            }
+        }
+    }
+    z0
 }
 
 /// Viscous slopes (N·s/m) the extra starts are spread over.
