@@ -121,7 +121,10 @@ impl Curve {
         if self.linear {
             self.f0 + self.b * w
         } else {
-            self.f0 + self.df * (-w / self.v0).exp_m1() + self.b * w
+            // `(f0 - dF) + dF e^(-w/v0)` rather than `f0 + dF expm1(-w/v0)`:
+            // the same to a rounding of f0, and `exp` is about half the cost
+            // of `expm1` in the simulator's hottest loop.
+            (self.f0 - self.df) + self.df * (-w / self.v0).exp() + self.b * w
         }
     }
 }
