@@ -1,5 +1,7 @@
 //! Simulator throughput: controller samples per second of the rig's sampled
-//! PID (200 Hz, rig quantization), per family.
+//! PID (200 Hz, rig quantization), per family. `simulate` runs the periods
+//! that hold the mass in a tight loop; `step` steps every period through
+//! plant and controller (the cost of a slipping period).
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use identify::controller::*;
 use identify::friction::*;
@@ -39,6 +41,22 @@ fn throughput(c: &mut Criterion) {
         g.bench_with_input(BenchmarkId::from_parameter(name), &model, |b, m| {
             let opts = SimOptions::new(duration_s, Record::EventsOnly).unwrap();
             b.iter(|| black_box(simulate(black_box(m), &exp, &opts)).events.len())
+        });
+    }
+    g.finish();
+    let mut g = c.benchmark_group("step_sampled_pid_240s");
+    g.throughput(Throughput::Elements(samples));
+    g.sample_size(20);
+    for (name, model) in models() {
+        g.bench_with_input(BenchmarkId::from_parameter(name), &model, |b, m| {
+            b.iter(|| {
+                let mut sim = Simulator::new(black_box(m), &exp);
+                let mut n_events = 0usize;
+                for _ in 0..samples {
+                    black_box(sim.step(&mut |_| n_events += 1));
+                }
+                n_events
+            })
         });
     }
     g.finish();

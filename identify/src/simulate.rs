@@ -181,7 +181,7 @@ impl ControllerState {
     /// With the mass held still at `x_m`, is the controller settled, so that
     /// every further update keeps `e` and `de` and only the integral grows by
     /// `e·T`? Then the output is a closed-form function of the step count.
-    fn settled_at(&self, x_m: f64) -> bool {
+    fn settled_at(&self, x_m: f64, v_mps: f64) -> bool {
         if !self.started {
             return false;
         }
@@ -191,8 +191,9 @@ impl ControllerState {
             let de = self.a_d * (e - self.e) / self.period + (1.0 - self.a_d) * self.de;
             e == self.e && de == 0.0 && self.de == 0.0
         } else {
-            // The continuous law's derivative is the (zero) measured velocity.
-            raw == self.e && self.de == 0.0
+            // The continuous law's derivative is the measured velocity, held
+            // in the band (zero, or the Karnopp band's edge).
+            raw == self.e && -quantize_nearest(self.vel_res, v_mps) == self.de
         }
     }
 }
@@ -338,9 +339,11 @@ impl Simulator {
     /// which is where a fit spends its simulator time.
     #[inline]
     pub fn skip_stuck(&mut self, max_steps: u64, on_period: &mut impl FnMut(&HeldPeriod)) -> u64 {
+        // In the band under a holding force the plant keeps x and v (v may
+        // sit at the Karnopp band's edge), so the controller sees the same
+        // reading every period.
         if self.state.mode != Mode::Band
-            || self.state.v_mps != 0.0
-            || !self.controller.settled_at(self.state.x_m)
+            || !self.controller.settled_at(self.state.x_m, self.state.v_mps)
         {
             return 0;
         }
@@ -497,13 +500,36 @@ pub fn run(sim: &mut Simulator, options: &SimOptions) -> Trajectory {
         traj.stuck.reserve(cap);
     }
     let mut events = Vec::new();
-    for i in 0..n {
-        let s = sim.step(&mut |e| events.push(e));
-        if let Some(k) = every {
-            if i % k == 0 {
-                traj.push(&s);
+    let (mut i, mut held) = (0u64, false);
+    while i < n {
+        if held {
+            // Held: the tight loop, recording the same samples `step` would.
+            let (x_m, v_mps) = (sim.state().x_m, sim.state().v_mps);
+            let skipped = sim.skip_stuck(n - i, &mut |p| {
+                if every.is_some_and(|k| i % k == 0) {
+                    let u_n = p.u_n();
+                    traj.push(&Sample {
+                        t_s: p.t0_s,
+                        x_m,
+                        v_mps,
+                        u_n,
+                        friction_n: u_n,
+                        stuck: true,
+                    });
+                }
+                i += 1;
+            });
+            held = false;
+            if skipped > 0 {
+                continue;
             }
         }
+        let s = sim.step(&mut |e| events.push(e));
+        if every.is_some_and(|k| i % k == 0) {
+            traj.push(&s);
+        }
+        held = s.stuck;
+        i += 1;
     }
     traj.events = events;
     traj
@@ -534,6 +560,24 @@ mod tests {
         (u, skipped)
     }
 
+    /// `simulate` (which skips held periods) records what stepping records.
+    #[test]
+    fn simulate_records_what_stepping_records() {
+        let exp = Experiment::table_4_10();
+        let model = FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0).unwrap();
+        let opts = SimOptions::new(120.0, Record::EveryPeriod).unwrap();
+        let fast = simulate(&model, &exp, &opts);
+        let mut sim = Simulator::new(&model, &exp);
+        let mut slow = Trajectory::default();
+        let mut events = Vec::new();
+        for _ in 0..fast.len() {
+            let s = sim.step(&mut |e| events.push(e));
+            slow.push(&s);
+        }
+        slow.events = events;
+        assert_eq!(fast, slow);
+    }
+
     /// Skipping through a stick is the same motion as stepping through it,
     /// bit for bit: one changed rounding at a quantum edge would shift a
     /// breakaway and, on a limit cycle, everything after it.
@@ -543,6 +587,8 @@ mod tests {
         let n = (240.0 / exp.controller.implementation.period_s()) as u64;
         for model in [
             FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0).unwrap(),
+            // A Karnopp band: held at the band's edge velocity.
+            FrictionModel::stiction(1.744, -1.439, 1.69, -1.39, 20.0, 3.0, 0.01).unwrap(),
             FrictionModel::coulomb(1.744, -1.439, 4.0, 3.0, 0.0).unwrap(),
             FrictionModel::exponential(1.744, -1.439, 0.35, -0.3, 0.02, -0.03, 4.0, 3.0, 0.0)
                 .unwrap(),
@@ -554,6 +600,39 @@ mod tests {
                 "{model:?}: only {skipped} of {n} periods skipped"
             );
             assert_eq!(a, b, "{model:?}: skipping changed the forces");
+        }
+        // The dissertation's continuous implementation (Table 4.6), whose
+        // derivative is the quantized velocity, held at the Karnopp edge.
+        let cont = Experiment::new(
+            1.0,
+            crate::controller::ControllerConfig::new(
+                Law::Pid,
+                crate::controller::Gains {
+                    kp: 10.0,
+                    kd: 10.0,
+                    ki: 100.0,
+                },
+                Implementation::Continuous { step_s: 1e-3 },
+                None,
+            )
+            .unwrap(),
+            crate::controller::Quantization::DISSERTATION,
+            Some(InitialState {
+                x_m: 0.3,
+                v_mps: 0.0,
+            }),
+        )
+        .unwrap();
+        let n = 20_000;
+        for alpha in [0.0, 0.01] {
+            let model = FrictionModel::stiction(1.0, -1.0, 0.8, -0.8, 0.0, 0.0, alpha).unwrap();
+            let (a, _) = forces(&model, &cont, false, n);
+            let (b, skipped) = forces(&model, &cont, true, n);
+            assert!(skipped > 0, "continuous, alpha {alpha}: nothing skipped");
+            assert_eq!(
+                a, b,
+                "continuous, alpha {alpha}: skipping changed the forces"
+            );
         }
     }
 }
