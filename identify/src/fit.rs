@@ -1000,9 +1000,9 @@ fn prepare<'a>(trace: &Trace, exp: &'a Experiment, options: &FitOptions) -> Resu
         // quantum or two and times by a controller period from one run to
         // the next: below that a misfit means nothing.
         x_m: (2.0 * q).max(full.noise_m).max(1e-6),
-        t_s: full
-            .log_interval_s
-            .max(exp.controller.implementation.period_s()),
+        // A time read between two samples is uncertain by the logging
+        // interval, uniformly: its standard deviation is Δt/sqrt 12.
+        t_s: (full.log_interval_s / 12f64.sqrt()).max(exp.controller.implementation.period_s()),
         f_n: 2.0 * exp.quantization.force_n.max(1e-4)
             + 0.002
                 * measured_a
@@ -1178,19 +1178,31 @@ pub fn fit(
         run_nelder_mead(&run, z0, step, options.cost_tolerance, budget)
     };
 
+    let scans: Vec<Vec<(f64, Vec<f64>)>> = specs
+        .iter()
+        .map(|spec| {
+            let guess: Vec<f64> = spec.params.iter().map(|p| p.z(p.guess)).collect();
+            let levels = calibrate_levels(&coarse, spec, guess, &measured_a, options.alpha_mps);
+            valley_scan(&coarse, spec, &balance, &levels, options.alpha_mps)
+        })
+        .collect();
     let results: Vec<(usize, RunResult)> = jobs
         .par_iter()
         .map(|&(fi, _f, s)| {
             let spec = &specs[fi];
-            let z0: Vec<f64> = if s == 0 {
-                spec.params.iter().map(|p| p.z(p.guess)).collect()
-            } else {
-                let mut rng = ChaCha8Rng::seed_from_u64(
-                    options.seed
-                        ^ ((fi as u64) << 32)
-                        ^ (s as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
-                );
-                valley_start(spec, &balance, s, &mut rng)
+            let guess: Vec<f64> = spec.params.iter().map(|p| p.z(p.guess)).collect();
+            let z0 = match scans[fi].get(s.wrapping_sub(1)) {
+                Some((_, z)) if s > 0 => {
+                    // A little jitter, so that no start sits on a grid point
+                    // another family's or start's simplex also visits.
+                    let mut rng = ChaCha8Rng::seed_from_u64(
+                        options.seed
+                            ^ ((fi as u64) << 32)
+                            ^ (s as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+                    );
+                    z.iter().map(|v| v + rng.gen_range(-0.05..0.05)).collect()
+                }
+                _ => guess,
             };
             let z0 = calibrate_levels(&coarse, spec, z0, &measured_a, options.alpha_mps);
             (fi, run_one(&coarse, spec, z0, 1.0, per_run))
@@ -1462,9 +1474,6 @@ fn calibrate_levels(
     z0
 }
 
-/// Viscous slopes (N·s/m) the extra starts are spread over.
-const B_SEEDS: [f64; 4] = [0.5, 2.0, 6.0, 20.0];
-
 /// Per direction of motion (positive, negative): the mean slipping force
 /// over the slips, as a magnitude, and their mean speed. A slip starts and
 /// ends at rest, so its mean applied force is its mean friction: for a
@@ -1494,24 +1503,27 @@ fn slip_balance(a: &TraceAnalysis) -> [Option<(f64, f64)>; 2] {
     [of(Side::Minus), of(Side::Plus)]
 }
 
-/// Start `s` (>= 1) of a family: the static levels at their breakaway
-/// readings; the slipping curve on the momentum-balance valley at one of
-/// [`B_SEEDS`], so that the starts span the valley a simplex would crawl
-/// along; a little jitter so that no two starts coincide.
-fn valley_start(
+/// Viscous slopes (N·s/m) and velocity scales (m/s) of the valley scan.
+const B_GRID: [f64; 6] = [0.3, 1.0, 2.0, 4.0, 8.0, 16.0];
+const V0_GRID: [f64; 3] = [0.005, 0.02, 0.08];
+
+/// A point of `spec` on the momentum-balance valley: the static levels at
+/// `z_levels`'s, the viscous slopes `b` per direction, the velocity scale
+/// `v0`, and each direction's slipping level where its slips' mean force
+/// puts it (for the exponential family the high-speed level, `Fs - dF`).
+fn valley_point(
     spec: &Spec,
     balance: &[Option<(f64, f64)>; 2],
-    s: usize,
-    rng: &mut ChaCha8Rng,
+    z_levels: &[f64],
+    b: [f64; 2],
+    v0: f64,
 ) -> Vec<f64> {
-    let b = B_SEEDS[(s - 1) % B_SEEDS.len()];
     let ix = |d: Direction| usize::from(d == Direction::Negative);
     let fs = |d: Direction| match d {
         Direction::Positive => spec.fs_plus.abs(),
         Direction::Negative => spec.fs_minus.abs(),
     };
-    // The high-speed level the valley asks for, as a fraction of Fs.
-    let level = |d: Direction| balance[ix(d)].map(|(f, v)| (f - b * v) / fs(d));
+    let level = |d: Direction| balance[ix(d)].map(|(f, v)| (f - b[ix(d)] * v) / fs(d));
     let inside = |p: &Param, v: f64| {
         let (lo, hi) = (p.lo.min(p.hi), p.lo.max(p.hi));
         let pad = 0.02 * (hi - lo);
@@ -1519,18 +1531,52 @@ fn valley_start(
     };
     spec.params
         .iter()
-        .map(|p| {
-            let jitter = rng.gen_range(-0.1..0.1);
-            jitter
-                + match p.kind {
-                    Kind::FsPlus | Kind::FsMinus => p.z(p.guess),
-                    Kind::B(_) => inside(p, b),
-                    Kind::F0Frac(d) => level(d).map_or(p.z(p.guess), |l| inside(p, l)),
-                    Kind::DropFrac(d) => level(d).map_or(p.z(p.guess), |l| inside(p, 1.0 - l)),
-                    Kind::V0(_) => p.z(p.guess),
-                }
+        .zip(z_levels)
+        .map(|(p, &z)| match p.kind {
+            Kind::FsPlus | Kind::FsMinus => z,
+            Kind::B(d) => inside(p, b[ix(d)]),
+            Kind::F0Frac(d) => level(d).map_or(p.z(p.guess), |l| inside(p, l)),
+            Kind::DropFrac(d) => level(d).map_or(p.z(p.guess), |l| inside(p, 1.0 - l)),
+            Kind::V0(_) => inside(p, v0),
         })
         .collect()
+}
+
+/// Scans the momentum-balance valley on a grid of viscous slopes per
+/// direction (and velocity scales, for the exponential family): each point
+/// one evaluation on the coarse window. The cost of a limit cycle is rough
+/// on the scale of a simplex step, so a simplex finds the valley's good
+/// stretch only if it starts there; returns the points best first.
+fn valley_scan(
+    ctx: &Context,
+    spec: &Spec,
+    balance: &[Option<(f64, f64)>; 2],
+    z_levels: &[f64],
+    alpha: f64,
+) -> Vec<(f64, Vec<f64>)> {
+    if balance.iter().all(Option::is_none) {
+        return Vec::new();
+    }
+    let has = |f: fn(&Kind) -> bool| spec.params.iter().any(|p| f(&p.kind));
+    let v0s: &[f64] = if has(|k| matches!(k, Kind::V0(_))) {
+        &V0_GRID
+    } else {
+        &V0_GRID[..1]
+    };
+    let mut grid = Vec::new();
+    for &v0 in v0s {
+        for &bp in &B_GRID {
+            for &bm in &B_GRID {
+                grid.push(valley_point(spec, balance, z_levels, [bp, bm], v0));
+            }
+        }
+    }
+    let mut scored: Vec<(f64, Vec<f64>)> = grid
+        .into_par_iter()
+        .map(|z| (cost_at(ctx, spec, &z, alpha), z))
+        .collect();
+    scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+    scored
 }
 
 /// Profile-likelihood edges in z for every parameter: step outwards along

@@ -225,7 +225,6 @@ fn stiction_on_the_cycle_at_100_hz_static_levels_fitted() {
 }
 
 #[test]
-#[ignore = "not met yet: the Fs- interval (about ±1 %) stops 0.0003 N short of the truth; the static levels' intervals do not yet carry all of the breakaway readings' systematic error: see the fit issue note"]
 fn stiction_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
     let truth = stiction();
     let (rep, _, _) = recover(truth, 100.0, true, StaticLevels::Fitted);
@@ -287,7 +286,7 @@ fn exponential_on_the_cycle_at_100_hz() {
 }
 
 #[test]
-#[ignore = "not met yet: the interval of dF+ ([0.21, 0.33] N) misses the true 0.35 N yet is reported identifiable: see the fit issue note"]
+#[ignore = "not met yet: the search ends in a local minimum (cost 28 against the truth's 3.4), whose dF+ interval [0.20, 0.25] N misses the true 0.35 N: see the fit issue note"]
 fn exponential_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
     let truth = exponential();
     let (rep, _, _) = recover(truth, 100.0, true, StaticLevels::Fitted);
@@ -295,7 +294,7 @@ fn exponential_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
 }
 
 #[test]
-#[ignore = "not met yet (start-up Coulomb: family right, Fs+ 2.6 % off, curve 6.2 % of Fs over the start-up speeds): see the fit issue note"]
+#[ignore = "not met yet (start-up Coulomb: family right, Fs+ 3.2 % off, curve 15 % of Fs over the start-up speeds up to 0.9 m/s): see the fit issue note"]
 fn coulomb_from_the_start_up_at_100_hz() {
     let truth = FrictionModel::coulomb(1.744, -1.439, 4.0, 3.0, 0.0).unwrap();
     let (rep, rp, rm) = recover(truth, 100.0, false, StaticLevels::Fitted);
