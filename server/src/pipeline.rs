@@ -246,6 +246,12 @@ pub fn analysis_to_json(a: &TraceAnalysis) -> Value {
             "start_s": s.start_s, "end_s": s.end_s, "dwell_s": s.dwell_s, "x_m": s.x_m,
             "side": side_name(s.side), "breakaway_force_n": s.breakaway_force_n,
         })).collect::<Vec<_>>(),
+        // A slip starts and ends at rest: its mean applied force is its mean
+        // slipping force (F_o + b·jump/T for a linear curve).
+        "slips": a.slips.iter().map(|s| json!({
+            "from_side": side_name(s.from_side), "start_s": s.start_s, "duration_s": s.duration_s,
+            "jump_m": s.jump_m, "mean_force_n": s.mean_force_n,
+        })).collect::<Vec<_>>(),
         "notes": a.notes,
     })
 }
