@@ -35,6 +35,7 @@ pub struct AppState {
     /// Wakes idle workers when a fit is queued.
     pub wake: Arc<Notify>,
     pub tokens: Arc<TokenCache>,
+    pub rigs: Arc<crate::http::RigCache>,
     pub metrics: crate::metrics::Metrics,
     /// `true` once shutdown has begun (ends SSE streams).
     pub shutdown: watch::Receiver<bool>,
@@ -102,6 +103,7 @@ impl Application {
             registry: Arc::new(Registry::default()),
             wake: Arc::new(Notify::new()),
             tokens: Arc::new(TokenCache::default()),
+            rigs: Arc::new(crate::http::RigCache::default()),
             metrics,
             shutdown,
         };

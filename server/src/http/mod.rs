@@ -17,7 +17,7 @@ use sha2::{Digest, Sha256};
 
 use crate::app::AppState;
 use crate::error::{ApiError, FieldError};
-use crate::store::IdempotencyReservation;
+use crate::store::{IdempotencyReservation, Rig};
 
 /// `axum::Json` with problem-document rejections.
 #[derive(Debug, FromRequest)]
@@ -217,17 +217,68 @@ pub fn wire_field_error(e: &crate::wire::WireError) -> FieldError {
     }
 }
 
+/// Rigs already read, by id.
+///
+/// Sound because a rig row is immutable: the API and the CLI only ever
+/// insert rigs (no update, no delete; datasets, fits and models reference
+/// them), so a row once read stays exactly what the database holds, in this
+/// process and in any other instance sharing the database. Only rigs that
+/// were found are kept: a rig created a moment ago (here or by another
+/// instance) is never answered as missing. Should rigs ever become editable
+/// or deletable, the handler doing so must also call [`RigCache::forget`].
+#[derive(Default)]
+pub struct RigCache {
+    entries: std::sync::Mutex<std::collections::HashMap<String, std::sync::Arc<Rig>>>,
+}
+
+/// Enough for every rig of a large deployment; past it the map starts over
+/// rather than grow without bound.
+const RIG_CACHE_MAX: usize = 10_000;
+
+impl RigCache {
+    fn get(&self, id: &str) -> Option<std::sync::Arc<Rig>> {
+        self.entries.lock().ok()?.get(id).cloned()
+    }
+    fn put(&self, rig: std::sync::Arc<Rig>) {
+        if let Ok(mut map) = self.entries.lock() {
+            if map.len() >= RIG_CACHE_MAX {
+                map.clear();
+            }
+            map.insert(rig.id.clone(), rig);
+        }
+    }
+    /// Drops a rig, for a change to its row.
+    pub fn forget(&self, id: &str) {
+        if let Ok(mut map) = self.entries.lock() {
+            map.remove(id);
+        }
+    }
+}
+
 /// 404 unless the rig exists and belongs to the lab.
 pub async fn lab_rig(
     state: &AppState,
     lab_id: &str,
     rig_id: &str,
-) -> Result<crate::store::Rig, ApiError> {
-    state
-        .store
-        .get_rig(lab_id, rig_id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("rig"))
+) -> Result<std::sync::Arc<Rig>, ApiError> {
+    // Rig ids are primary keys, so a cached rig of another lab means this
+    // lab has no rig of that id: the same 404 the filtered read gives.
+    if let Some(rig) = state.rigs.get(rig_id) {
+        return if rig.lab_id == lab_id {
+            Ok(rig)
+        } else {
+            Err(ApiError::not_found("rig"))
+        };
+    }
+    let rig = std::sync::Arc::new(
+        state
+            .store
+            .get_rig(lab_id, rig_id)
+            .await?
+            .ok_or_else(|| ApiError::not_found("rig"))?,
+    );
+    state.rigs.put(rig.clone());
+    Ok(rig)
 }
 
 /// Runs CPU work (parsing, analysis) off the async runtime.

@@ -141,7 +141,7 @@ pub async fn rig_models(
         .list_models_for_rig(&auth.lab_id, &rig.id)
         .await?;
     Ok(Json(RigModels {
-        rig_id: rig.id,
+        rig_id: rig.id.clone(),
         models: models
             .iter()
             .map(|m| {
