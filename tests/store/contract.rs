@@ -147,6 +147,65 @@ pub async fn datasets_keep_raw_bytes_then_derived(s: DynStore) {
     assert!(s.get_dataset(&other, &id).await.unwrap().is_none());
 }
 
+pub async fn dataset_with_result_in_one_call(s: DynStore) {
+    let l = lab(&s, "a").await;
+    let other = lab(&s, "b").await;
+    let r = rig(&s, &l).await;
+    let raw: Vec<u8> = vec![b't', b',', 0xff, b'\r', b'\n', 0];
+    let d = NewDataset {
+        id: new_id(),
+        lab_id: l.clone(),
+        rig_id: r.clone(),
+        kind: DatasetKind::Trace,
+        content_type: "text/csv; charset=utf-8".into(),
+        raw_body: raw.clone(),
+        metadata_raw: Some("{\"initial_state\":null}".into()),
+        experiment: Some("{\"mass_kg\":1.0}".into()),
+        created_at_ms: 1_700_000_000_123,
+    };
+    s.insert_dataset_with_result(&d, Some("{\"period_s\":1.5}"), None)
+        .await
+        .unwrap();
+    let got = s.get_dataset(&l, &d.id).await.unwrap().unwrap();
+    assert_eq!(got.raw_body, raw, "stored verbatim");
+    assert_eq!(got.kind, "trace");
+    assert_eq!(got.content_type, d.content_type);
+    assert_eq!(got.metadata_raw, d.metadata_raw);
+    assert_eq!(got.experiment, d.experiment);
+    assert_eq!(got.created_at_ms, d.created_at_ms);
+    assert_eq!(got.derived.as_deref(), Some("{\"period_s\":1.5}"));
+    assert!(got.error.is_none());
+    assert!(s.get_dataset(&other, &d.id).await.unwrap().is_none());
+
+    // A rejected upload is kept, with why it was rejected.
+    let bad = NewDataset {
+        id: new_id(),
+        experiment: None,
+        ..d.clone()
+    };
+    s.insert_dataset_with_result(&bad, None, Some("{\"status\":422}"))
+        .await
+        .unwrap();
+    let got = s.get_dataset(&l, &bad.id).await.unwrap().unwrap();
+    assert_eq!(got.raw_body, raw);
+    assert!(got.derived.is_none());
+    assert_eq!(got.error.as_deref(), Some("{\"status\":422}"));
+
+    // The same id again fails and leaves the first upload and its result as they were.
+    let again = NewDataset {
+        raw_body: b"other".to_vec(),
+        ..d.clone()
+    };
+    assert!(s
+        .insert_dataset_with_result(&again, None, Some("{\"status\":422}"))
+        .await
+        .is_err());
+    let got = s.get_dataset(&l, &d.id).await.unwrap().unwrap();
+    assert_eq!(got.raw_body, raw);
+    assert_eq!(got.derived.as_deref(), Some("{\"period_s\":1.5}"));
+    assert!(got.error.is_none());
+}
+
 pub async fn fit_lifecycle_to_model(s: DynStore) {
     let (l, r, _t, f) = setup(&s).await;
     let got = s.get_fit(&l, &f).await.unwrap().unwrap();

@@ -84,6 +84,7 @@ contract_tests!(
     labs_and_tokens,
     rigs_are_scoped_by_lab,
     datasets_keep_raw_bytes_then_derived,
+    dataset_with_result_in_one_call,
     fit_lifecycle_to_model,
     claim_is_exclusive,
     expired_lease_is_reclaimed_and_fences_old_owner,

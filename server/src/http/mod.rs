@@ -281,6 +281,62 @@ pub async fn lab_rig(
     Ok(rig)
 }
 
+/// How long an upload waits for its derivation before it commits the raw
+/// row on its own. Within it, the raw row and its result go to the store in
+/// one call (each store call is a hand-off to the database's thread and
+/// back, which under load costs more than the statements); past it, the
+/// raw row is committed at once and the result follows when ready, so a
+/// large upload whose analysis takes seconds is not left unstored for that
+/// long. Every upload of normal size derives well within it, even at
+/// hundreds of uploads a second on two cores.
+const DERIVE_WAIT: std::time::Duration = std::time::Duration::from_millis(200);
+
+/// Stores an upload and what `derive` makes of it: the result's JSON (from
+/// `to_json`) or, when it fails validation, its problem document (the
+/// upload is kept either way). An `Err` of `derive` itself (the analysis
+/// thread failed) stores the raw row alone. The raw row is always committed
+/// before, or together with, anything derived from it.
+pub async fn store_upload<T>(
+    state: &AppState,
+    raw: &crate::store::NewDataset,
+    derive: impl std::future::Future<Output = Result<Result<T, ApiError>, ApiError>>,
+    to_json: impl FnOnce(&T) -> String,
+) -> Result<Result<T, ApiError>, ApiError> {
+    let result_texts = |outcome: &Result<T, ApiError>| match outcome {
+        Ok(v) => (Some(to_json(v)), None),
+        Err(e) => (
+            None,
+            Some(serde_json::to_string(&e.problem()).unwrap_or_default()),
+        ),
+    };
+    let mut derive = std::pin::pin!(derive);
+    match tokio::time::timeout(DERIVE_WAIT, &mut derive).await {
+        Ok(Ok(outcome)) => {
+            let (derived, error) = result_texts(&outcome);
+            state
+                .store
+                .insert_dataset_with_result(raw, derived.as_deref(), error.as_deref())
+                .await?;
+            Ok(outcome)
+        }
+        Ok(Err(e)) => {
+            state.store.insert_dataset(raw).await?;
+            Err(e)
+        }
+        Err(_) => {
+            let (inserted, derived) = tokio::join!(state.store.insert_dataset(raw), derive);
+            inserted?;
+            let outcome = derived?;
+            let (derived, error) = result_texts(&outcome);
+            state
+                .store
+                .set_dataset_result(&raw.id, derived.as_deref(), error.as_deref())
+                .await?;
+            Ok(outcome)
+        }
+    }
+}
+
 /// Runs CPU work (parsing, analysis) off the async runtime.
 pub async fn blocking<T: Send + 'static>(
     f: impl FnOnce() -> T + Send + 'static,

@@ -11,7 +11,8 @@ use serde::Serialize;
 use utoipa::ToSchema;
 
 use super::{
-    blocking, check_rows, idempotent, lab_rig, require_csv, rfc3339, wire_field_error, Stored,
+    blocking, check_rows, idempotent, lab_rig, require_csv, rfc3339, store_upload,
+    wire_field_error, Stored,
 };
 use crate::app::AppState;
 use crate::auth::AuthLab;
@@ -96,9 +97,8 @@ pub async fn upload(
         || async move {
             let id = new_id();
             let created_at_ms = now_ms();
-            // The raw body first, verbatim: nothing a rig sends is lost. The
-            // estimate runs meanwhile on a blocking thread; its result is only
-            // stored once the raw row is committed.
+            // The raw body is stored verbatim, whatever the estimate makes of
+            // it: nothing a rig sends is lost.
             let raw = NewDataset {
                 id: id.clone(),
                 lab_id: lab,
@@ -117,35 +117,21 @@ pub async fn upload(
                     Vec::new(),
                 )),
             });
-            let (inserted, derived) = tokio::join!(st.store.insert_dataset(&raw), derive);
-            inserted?;
-            match derived? {
-                Ok((rows, estimate)) => {
-                    st.store
-                        .set_dataset_result(&id, Some(&estimate.to_string()), None)
-                        .await?;
-                    let view = StickingLimitsUploaded {
-                        id: id.clone(),
-                        rig_id: rig.id.clone(),
-                        kind: "sticking_limits".into(),
-                        rows,
-                        estimate,
-                        created_at: rfc3339(created_at_ms),
-                    };
-                    Ok(Stored {
-                        status: StatusCode::CREATED,
-                        body: serde_json::to_value(view).unwrap_or_default(),
-                        location: Some(format!("/v1/rigs/{}/sticking-limits/{id}", rig.id)),
-                    })
-                }
-                Err(e) => {
-                    let problem = serde_json::to_string(&e.problem()).unwrap_or_default();
-                    st.store
-                        .set_dataset_result(&id, None, Some(&problem))
-                        .await?;
-                    Err(e)
-                }
-            }
+            let (rows, estimate) =
+                store_upload(&st, &raw, derive, |(_, estimate)| estimate.to_string()).await??;
+            let view = StickingLimitsUploaded {
+                id: id.clone(),
+                rig_id: rig.id.clone(),
+                kind: "sticking_limits".into(),
+                rows,
+                estimate,
+                created_at: rfc3339(created_at_ms),
+            };
+            Ok(Stored {
+                status: StatusCode::CREATED,
+                body: serde_json::to_value(view).unwrap_or_default(),
+                location: Some(format!("/v1/rigs/{}/sticking-limits/{id}", rig.id)),
+            })
         },
     )
     .await

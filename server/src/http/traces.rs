@@ -21,7 +21,8 @@ use serde::Serialize;
 use utoipa::ToSchema;
 
 use super::{
-    blocking, check_rows, idempotent, lab_rig, require_csv, rfc3339, wire_field_error, Stored,
+    blocking, check_rows, idempotent, lab_rig, require_csv, rfc3339, store_upload,
+    wire_field_error, Stored,
 };
 use crate::app::AppState;
 use crate::auth::AuthLab;
@@ -167,9 +168,8 @@ pub async fn upload(
             let resolved = resolve_experiment(&rig.defaults, metadata_raw.as_deref());
             let id = new_id();
             let created_at_ms = now_ms();
-            // The raw body (and header) first, verbatim: nothing a rig sends is
-            // lost. The analysis runs meanwhile on a blocking thread; its result is
-            // only stored once the raw row is committed.
+            // The raw body (and header) is stored verbatim, whatever the
+            // analysis makes of it: nothing a rig sends is lost.
             let raw = NewDataset {
                 id: id.clone(),
                 lab_id: lab,
@@ -217,42 +217,28 @@ pub async fn upload(
                     }
                 }
             };
-            let (inserted, derived) = tokio::join!(st.store.insert_dataset(&raw), derive);
-            inserted?;
-            match derived? {
-                Ok((experiment, analysis)) => {
-                    st.store
-                        .set_dataset_result(&id, Some(&analysis.to_string()), None)
-                        .await?;
-                    let view = TraceUploaded {
-                        id: id.clone(),
-                        rig_id: rig.id.clone(),
-                        kind: "trace".into(),
-                        rows,
-                        metadata_source: if metadata_raw.is_some() {
-                            "header"
-                        } else {
-                            "rig_defaults"
-                        }
-                        .into(),
-                        experiment,
-                        analysis,
-                        created_at: rfc3339(created_at_ms),
-                    };
-                    Ok(Stored {
-                        status: StatusCode::CREATED,
-                        body: serde_json::to_value(view).unwrap_or_default(),
-                        location: Some(format!("/v1/rigs/{}/traces/{id}", rig.id)),
-                    })
+            let (experiment, analysis) =
+                store_upload(&st, &raw, derive, |(_, analysis)| analysis.to_string()).await??;
+            let view = TraceUploaded {
+                id: id.clone(),
+                rig_id: rig.id.clone(),
+                kind: "trace".into(),
+                rows,
+                metadata_source: if metadata_raw.is_some() {
+                    "header"
+                } else {
+                    "rig_defaults"
                 }
-                Err(e) => {
-                    let problem = serde_json::to_string(&e.problem()).unwrap_or_default();
-                    st.store
-                        .set_dataset_result(&id, None, Some(&problem))
-                        .await?;
-                    Err(e)
-                }
-            }
+                .into(),
+                experiment,
+                analysis,
+                created_at: rfc3339(created_at_ms),
+            };
+            Ok(Stored {
+                status: StatusCode::CREATED,
+                body: serde_json::to_value(view).unwrap_or_default(),
+                location: Some(format!("/v1/rigs/{}/traces/{id}", rig.id)),
+            })
         },
     )
     .await

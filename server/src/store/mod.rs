@@ -5,7 +5,8 @@
 //! - [`postgres::PgStore`]: when `DATABASE_URL` starts with `postgres://`.
 //!
 //! Both backends run the same SQL (written once in [`sql`], with `$N`
-//! placeholders that both accept); only job claiming differs (`FOR UPDATE SKIP
+//! placeholders that both accept); only job claiming and the one-call upload
+//! insert differ (`FOR UPDATE SKIP
 //! LOCKED` on PostgreSQL, a single atomic `UPDATE ... RETURNING` on SQLite,
 //! which serialises writers). The contract suite in `tests/store/` runs
 //! against both.
@@ -14,9 +15,10 @@
 //! - every row of `rigs`, `datasets`, `fits` and `models` carries a `lab_id`,
 //!   and every read that takes a lab filters on it (another lab's id reads as
 //!   absent);
-//! - an upload's raw body is inserted (and committed) before anything is
-//!   derived from it; derivations go to their own `dataset_results` row
-//!   and never rewrite the raw one;
+//! - an upload's raw body is committed before anything derived from it, or
+//!   in the same call ([`Store::insert_dataset_with_result`]), never after;
+//!   derivations go to their own `dataset_results` row and never rewrite
+//!   the raw one;
 //! - a fit's terminal transition (success with its model, failure, release)
 //!   only happens while the caller still holds the lease (`lease_owner`), so a
 //!   worker whose lease expired and was re-claimed cannot overwrite the new
@@ -288,6 +290,18 @@ pub trait Store: Send + Sync + 'static {
     async fn set_dataset_result(
         &self,
         id: &str,
+        derived: Option<&str>,
+        error: Option<&str>,
+    ) -> StoreResult<()>;
+    /// Stores the raw upload together with what was derived from it (or
+    /// why it was rejected), in one call: for an upload whose derivation was
+    /// ready by the time it is stored. The raw row is never left out when
+    /// the result is written: PostgreSQL writes both in one statement,
+    /// SQLite commits the raw row first and then the result (one call to
+    /// the connection, two statements).
+    async fn insert_dataset_with_result(
+        &self,
+        d: &NewDataset,
         derived: Option<&str>,
         error: Option<&str>,
     ) -> StoreResult<()>;

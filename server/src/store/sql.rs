@@ -1,10 +1,10 @@
 //! The SQL both backends share, written once. `$N` placeholders work on
 //! SQLite and PostgreSQL alike; `impl_store!` expands the same method bodies
-//! for each backend's pool type. The only per-backend piece is the claim
-//! statement.
+//! for each backend's pool type. The only per-backend pieces are the claim
+//! statement and the statement that stores an upload with its result.
 
 macro_rules! impl_store {
-    ($store:ty, $db:ty, $backend:literal, $claim_sql:expr) => {
+    ($store:ty, $db:ty, $backend:literal, $claim_sql:expr, $upload_with_result_sql:expr) => {
         #[async_trait::async_trait]
         impl $crate::store::Store for $store {
             fn backend(&self) -> &'static str {
@@ -111,6 +111,29 @@ macro_rules! impl_store {
                      ON CONFLICT (dataset_id) DO UPDATE SET derived = excluded.derived, error = excluded.error",
                 )
                     .bind(id)
+                    .bind(derived)
+                    .bind(error)
+                    .execute(&self.write)
+                    .await?;
+                Ok(())
+            }
+
+            async fn insert_dataset_with_result(
+                &self,
+                d: &$crate::store::NewDataset,
+                derived: Option<&str>,
+                error: Option<&str>,
+            ) -> $crate::store::StoreResult<()> {
+                sqlx::query($upload_with_result_sql)
+                    .bind(&d.id)
+                    .bind(&d.lab_id)
+                    .bind(&d.rig_id)
+                    .bind(d.kind.as_str())
+                    .bind(&d.content_type)
+                    .bind(&d.raw_body)
+                    .bind(&d.metadata_raw)
+                    .bind(&d.experiment)
+                    .bind(d.created_at_ms)
                     .bind(derived)
                     .bind(error)
                     .execute(&self.write)

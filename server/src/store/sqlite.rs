@@ -24,6 +24,16 @@ const CLAIM_SQL: &str = "UPDATE fits SET status = 'running', lease_owner = $1, l
                  ORDER BY created_at_ms, id LIMIT 1) \
      RETURNING *";
 
+/// An upload and its result in one call to the connection's worker thread
+/// (each call is a hand-off to that thread and back, which under load costs
+/// more than the statements). sqlx runs the two statements in order and
+/// stops at the first error; each commits on its own, so the raw row is
+/// committed before its result, as when they are stored apart. `$N` binds
+/// the same argument in both statements.
+const UPLOAD_WITH_RESULT_SQL: &str = "INSERT INTO datasets (id, lab_id, rig_id, kind, content_type, raw_body, metadata_raw, experiment, created_at_ms) \
+     VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9); \
+     INSERT INTO dataset_results (dataset_id, derived, error) VALUES ($1, $10, $11)";
+
 impl SqliteStore {
     pub fn migrator() -> &'static sqlx::migrate::Migrator {
         static M: sqlx::migrate::Migrator = sqlx::migrate!("../migrations/sqlite");
@@ -64,4 +74,10 @@ impl SqliteStore {
     }
 }
 
-impl_store!(SqliteStore, sqlx::Sqlite, "sqlite", CLAIM_SQL);
+impl_store!(
+    SqliteStore,
+    sqlx::Sqlite,
+    "sqlite",
+    CLAIM_SQL,
+    UPLOAD_WITH_RESULT_SQL
+);
