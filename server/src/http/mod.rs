@@ -17,7 +17,7 @@ use sha2::{Digest, Sha256};
 
 use crate::app::AppState;
 use crate::error::{ApiError, FieldError};
-use crate::store::IdempotencyReservation;
+use crate::store::{IdempotencyReservation, Rig};
 
 /// `axum::Json` with problem-document rejections.
 #[derive(Debug, FromRequest)]
@@ -217,17 +217,124 @@ pub fn wire_field_error(e: &crate::wire::WireError) -> FieldError {
     }
 }
 
+/// Rigs already read, by id.
+///
+/// Sound because a rig row is immutable: the API and the CLI only ever
+/// insert rigs (no update, no delete; datasets, fits and models reference
+/// them), so a row once read stays exactly what the database holds, in this
+/// process and in any other instance sharing the database. Only rigs that
+/// were found are kept: a rig created a moment ago (here or by another
+/// instance) is never answered as missing. Should rigs ever become editable
+/// or deletable, the handler doing so must also call [`RigCache::forget`].
+#[derive(Default)]
+pub struct RigCache {
+    entries: std::sync::Mutex<std::collections::HashMap<String, std::sync::Arc<Rig>>>,
+}
+
+/// Enough for every rig of a large deployment; past it the map starts over
+/// rather than grow without bound.
+const RIG_CACHE_MAX: usize = 10_000;
+
+impl RigCache {
+    fn get(&self, id: &str) -> Option<std::sync::Arc<Rig>> {
+        self.entries.lock().ok()?.get(id).cloned()
+    }
+    fn put(&self, rig: std::sync::Arc<Rig>) {
+        if let Ok(mut map) = self.entries.lock() {
+            if map.len() >= RIG_CACHE_MAX {
+                map.clear();
+            }
+            map.insert(rig.id.clone(), rig);
+        }
+    }
+    /// Drops a rig, for a change to its row.
+    pub fn forget(&self, id: &str) {
+        if let Ok(mut map) = self.entries.lock() {
+            map.remove(id);
+        }
+    }
+}
+
 /// 404 unless the rig exists and belongs to the lab.
 pub async fn lab_rig(
     state: &AppState,
     lab_id: &str,
     rig_id: &str,
-) -> Result<crate::store::Rig, ApiError> {
-    state
-        .store
-        .get_rig(lab_id, rig_id)
-        .await?
-        .ok_or_else(|| ApiError::not_found("rig"))
+) -> Result<std::sync::Arc<Rig>, ApiError> {
+    // Rig ids are primary keys, so a cached rig of another lab means this
+    // lab has no rig of that id: the same 404 the filtered read gives.
+    if let Some(rig) = state.rigs.get(rig_id) {
+        return if rig.lab_id == lab_id {
+            Ok(rig)
+        } else {
+            Err(ApiError::not_found("rig"))
+        };
+    }
+    let rig = std::sync::Arc::new(
+        state
+            .store
+            .get_rig(lab_id, rig_id)
+            .await?
+            .ok_or_else(|| ApiError::not_found("rig"))?,
+    );
+    state.rigs.put(rig.clone());
+    Ok(rig)
+}
+
+/// How long an upload waits for its derivation before it commits the raw
+/// row on its own. Within it, the raw row and its result go to the store in
+/// one call (each store call is a hand-off to the database's thread and
+/// back, which under load costs more than the statements); past it, the
+/// raw row is committed at once and the result follows when ready, so a
+/// large upload whose analysis takes seconds is not left unstored for that
+/// long. Every upload of normal size derives well within it, even at
+/// hundreds of uploads a second on two cores.
+const DERIVE_WAIT: std::time::Duration = std::time::Duration::from_millis(200);
+
+/// Stores an upload and what `derive` makes of it: the result's JSON (from
+/// `to_json`) or, when it fails validation, its problem document (the
+/// upload is kept either way). An `Err` of `derive` itself (the analysis
+/// thread failed) stores the raw row alone. The raw row is always committed
+/// before, or together with, anything derived from it.
+pub async fn store_upload<T>(
+    state: &AppState,
+    raw: &crate::store::NewDataset,
+    derive: impl std::future::Future<Output = Result<Result<T, ApiError>, ApiError>>,
+    to_json: impl FnOnce(&T) -> String,
+) -> Result<Result<T, ApiError>, ApiError> {
+    let result_texts = |outcome: &Result<T, ApiError>| match outcome {
+        Ok(v) => (Some(to_json(v)), None),
+        Err(e) => (
+            None,
+            Some(serde_json::to_string(&e.problem()).unwrap_or_default()),
+        ),
+    };
+    let mut derive = std::pin::pin!(derive);
+    match tokio::time::timeout(DERIVE_WAIT, &mut derive).await {
+        Ok(Ok(outcome)) => {
+            let (derived, error) = result_texts(&outcome);
+            state
+                .store
+                .insert_dataset_with_result(raw, derived.as_deref(), error.as_deref())
+                .await?;
+            Ok(outcome)
+        }
+        Ok(Err(e)) => {
+            state.store.insert_dataset(raw).await?;
+            Err(e)
+        }
+        Err(_) => {
+            let (inserted, derived) = tokio::join!(state.store.insert_dataset(raw), derive);
+            inserted?;
+            let outcome = derived?;
+            let (derived, error) = result_texts(&outcome);
+            state
+                .store
+                .set_dataset_result(&raw.id, derived.as_deref(), error.as_deref())
+                .await?;
+            Ok(outcome)
+        }
+    }
 }
 
 /// Runs CPU work (parsing, analysis) off the async runtime.
