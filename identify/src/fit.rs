@@ -1227,7 +1227,19 @@ pub fn fit(
                 .iter()
                 .min_by(|a, b| a.cost.total_cmp(&b.cost))
                 .expect("at least one start");
-            let mut evals: u64 = mine.iter().map(|r| r.evals).sum();
+            // The simplex runs, the valley scan, and two calibration
+            // simulations per start and for the scan's levels.
+            let calibrated = spec
+                .params
+                .iter()
+                .any(|p| matches!(p.kind, Kind::FsPlus | Kind::FsMinus));
+            let mut evals: u64 = mine.iter().map(|r| r.evals).sum::<u64>()
+                + scans[fi].len() as u64
+                + if calibrated {
+                    2 * (mine.len() as u64 + 1)
+                } else {
+                    0
+                };
             let mut iterations: u64 = mine.iter().map(|r| r.iterations).sum();
             let mut converged = mine.iter().all(|r| r.converged);
             // Stiction is the exponential family's v_o -> 0 limit: its best
