@@ -1548,10 +1548,31 @@ fn valley_point(
             Kind::FsPlus | Kind::FsMinus => z,
             Kind::B(d) => inside(p, b[ix(d)]),
             Kind::F0Frac(d) => level(d).map_or(p.z(p.guess), |l| inside(p, l)),
-            Kind::DropFrac(d) => level(d).map_or(p.z(p.guess), |l| inside(p, 1.0 - l)),
+            Kind::DropFrac(d) => level(d).map_or(p.z(p.guess), |l| {
+                // Over a slip the drop has not fully opened: the mean
+                // friction is Fs - dF (1 - <e^(-v/v0)>) + b v̄, not Fs - dF + b v̄.
+                let v_bar = balance[ix(d)].map_or(0.0, |(_, v)| v);
+                let open = 1.0 - mean_exp_over_slip(v_bar, v0);
+                inside(p, (1.0 - l) / open.max(0.05))
+            }),
             Kind::V0(_) => inside(p, v0),
         })
         .collect()
+}
+
+/// `<e^(-v/v0)>` over a slip whose speed rises and falls as a half sine
+/// with mean `v_bar` (peak `π v̄ / 2`): how much of an exponential drop is
+/// still closed, on average, while the mass slips.
+fn mean_exp_over_slip(v_bar: f64, v0: f64) -> f64 {
+    const N: usize = 32;
+    let peak = 0.5 * std::f64::consts::PI * v_bar / v0.max(1e-12);
+    (0..N)
+        .map(|k| {
+            let th = std::f64::consts::PI * (k as f64 + 0.5) / N as f64;
+            (-peak * th.sin()).exp()
+        })
+        .sum::<f64>()
+        / N as f64
 }
 
 /// Scans the momentum-balance valley on a grid of viscous slopes per
@@ -1717,26 +1738,34 @@ fn follow_valley(
         Direction::Positive => spec.fs_plus.abs(),
         Direction::Negative => spec.fs_minus.abs(),
     };
-    let combo = |z: &[f64]| -> (f64, f64) {
-        let (mut level, mut b) = (0.0, 0.0);
+    // The mean slipping level over a slip: the kinetic level of stiction;
+    // for the exponential family `Fs - dF·open`, with `open` the part of
+    // the drop open on average while slipping (see `mean_exp_over_slip`).
+    let combo = |z: &[f64]| -> (f64, f64, f64) {
+        let (mut level, mut b, mut frac, mut v0) = (0.0, 0.0, None, None);
         for (p, &zp) in spec.params.iter().zip(z) {
             match p.kind {
                 Kind::F0Frac(e) if e == d => level = fs * p.value(zp),
-                Kind::DropFrac(e) if e == d => level = fs * (1.0 - p.value(zp)),
+                Kind::DropFrac(e) if e == d => frac = Some(p.value(zp)),
+                Kind::V0(e) if e == d => v0 = Some(p.value(zp)),
                 Kind::B(e) if e == d => b = p.value(zp),
                 _ => {}
             }
         }
-        (level, b)
+        let open = v0.map_or(1.0, |v0| (1.0 - mean_exp_over_slip(v_bar, v0)).max(0.05));
+        if let Some(f) = frac {
+            level = fs * (1.0 - f * open);
+        }
+        (level, b, open)
     };
-    let (l_opt, b_opt) = combo(z_opt);
+    let (l_opt, b_opt, _) = combo(z_opt);
     let target = l_opt + b_opt * v_bar;
-    let (l_now, b_now) = combo(cur);
+    let (l_now, b_now, open_now) = combo(cur);
     let p = &spec.params[j];
     match p.kind {
         Kind::B(_) => p.z(((target - l_now) / v_bar.max(1e-9)).max(0.0)),
         Kind::F0Frac(_) => p.z((target - b_now * v_bar) / fs),
-        Kind::DropFrac(_) => p.z(1.0 - (target - b_now * v_bar) / fs),
+        Kind::DropFrac(_) => p.z((1.0 - (target - b_now * v_bar) / fs) / open_now),
         _ => cur[j],
     }
 }

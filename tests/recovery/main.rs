@@ -286,7 +286,6 @@ fn exponential_on_the_cycle_at_100_hz() {
 }
 
 #[test]
-#[ignore = "not met yet: the search ends in a local minimum (cost 28 against the truth's 3.4), whose dF+ interval [0.20, 0.25] N misses the true 0.35 N: see the fit issue note"]
 fn exponential_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
     let truth = exponential();
     let (rep, _, _) = recover(truth, 100.0, true, StaticLevels::Fitted);
