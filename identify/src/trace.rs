@@ -145,7 +145,7 @@ pub struct Slip {
 
 /// Smallest jump, in rest tolerances, whose shape (fraction crossing times)
 /// is read.
-pub const SHAPE_MIN_JUMP_TOLS: f64 = 6.0;
+pub const SHAPE_MIN_JUMP_TOLS: f64 = 10.0;
 
 /// The fractions of the jump whose crossing times describe a slip's shape.
 pub const SLIP_FRACTIONS: [f64; 6] = [0.03, 0.1, 0.3, 0.5, 0.7, 0.9];
@@ -504,8 +504,8 @@ fn make_stick(
     let n = t.len();
     let mut xs: Vec<f64> = x[i..=end].to_vec();
     let xm = median(&mut xs);
-    let start_s = if i > 0 { 0.5 * (t[i - 1] + t[i]) } else { t[0] };
-    let end_s = if end + 1 < n {
+    let mut start_s = if i > 0 { 0.5 * (t[i - 1] + t[i]) } else { t[0] };
+    let mut end_s = if end + 1 < n {
         departure_time(t, x, i, end, xm, tol).unwrap_or(0.5 * (t[end] + t[end + 1]))
     } else {
         t[end]
@@ -528,6 +528,16 @@ fn make_stick(
     // the far static level when the mass stopped, so the force as it leaves
     // says nothing about that level.
     let reversal = end_s - start_s < 3.0 * log_interval_s;
+    if reversal && i > 0 && end + 1 < n {
+        // No rest to leave: the motion's turning point, from a parabola
+        // through the samples on both sides, times it without the noise
+        // that one-sided timing picks up.
+        if let Some(ta) = apex_time(t, x, i.saturating_sub(4), (end + 4).min(n - 1)) {
+            let ta = ta.clamp(t[i - 1], t[end + 1]);
+            start_s = ta;
+            end_s = ta;
+        }
+    }
     let breakaway_force_n = (end + 1 < n && !reversal).then(|| {
         // The force ramps while stuck (integral action, exactly linear once
         // the controller has settled): fit the ramp over the plateau up to
@@ -565,6 +575,49 @@ fn make_stick(
         u_start_n: u[i],
         breakaway_force_n,
     }
+}
+
+/// The time of the extremum of a least-squares parabola through samples
+/// `a..=b` (`None` if it is not one).
+fn apex_time(t: &[f64], x: &[f64], a: usize, b: usize) -> Option<f64> {
+    if b < a + 2 {
+        return None;
+    }
+    let t0 = t[a];
+    // Normal equations of x = c0 + c1 τ + c2 τ², τ = t - t0.
+    let mut m = [[0.0f64; 3]; 3];
+    let mut r = [0.0f64; 3];
+    for k in a..=b {
+        let tau = t[k] - t0;
+        let p = [1.0, tau, tau * tau];
+        for (row, pr) in m.iter_mut().zip(p) {
+            for (cell, pc) in row.iter_mut().zip(p) {
+                *cell += pr * pc;
+            }
+        }
+        for (rr, pr) in r.iter_mut().zip(p) {
+            *rr += pr * x[k];
+        }
+    }
+    let det = |m: &[[f64; 3]; 3]| {
+        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+    };
+    let d = det(&m);
+    if d.abs() < 1e-300 {
+        return None;
+    }
+    // Cramer's rule for c1 and c2.
+    let with = |col: usize| {
+        let mut mm = m;
+        for (row, rv) in mm.iter_mut().zip(r) {
+            row[col] = rv;
+        }
+        det(&mm) / d
+    };
+    let (c1, c2) = (with(1), with(2));
+    (c2 != 0.0).then(|| t0 - c1 / (2.0 * c2))
 }
 
 /// When the mass left the plateau at `level` that ends at sample `end`.

@@ -293,7 +293,7 @@ fn exponential_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
 }
 
 #[test]
-#[ignore = "not met yet (start-up Coulomb: family right, Fs+ 3.2 % off, curve 15 % of Fs over the start-up speeds up to 0.9 m/s): see the fit issue note"]
+#[ignore = "not met yet (start-up Coulomb: family right, Fs+ 2.5 % off, curve 1.3 % / 4.6 % of Fs over the start-up speeds up to 0.9 m/s; the truth costs less than the fit): see the fit issue note"]
 fn coulomb_from_the_start_up_at_100_hz() {
     let truth = FrictionModel::coulomb(1.744, -1.439, 4.0, 3.0, 0.0).unwrap();
     let (rep, rp, rm) = recover(truth, 100.0, false, StaticLevels::Fitted);
