@@ -586,6 +586,19 @@ fn features(a: &TraceAnalysis, split_s: f64, floors: &Floors) -> [Option<Feature
     out
 }
 
+/// Windows of the start-up transient's pointwise misfit: one RMS over the
+/// whole transient lets a good stretch average a bad one away.
+const TRANSIENT_WINDOWS: usize = 10;
+
+/// The windows `[a, b)` of a start-up transient of `len` samples.
+fn transient_windows(len: usize) -> Vec<(usize, usize)> {
+    let k = TRANSIENT_WINDOWS.clamp(1, len.max(1));
+    (0..k)
+        .map(|i| (i * len / k, ((i + 1) * len / k).max(i * len / k + 1)))
+        .filter(|(a, b)| b <= &len && a < b)
+        .collect()
+}
+
 /// Residual of a missing feature (or a spurious one), in standard errors.
 const MISSING_RESIDUAL: f64 = 10.0;
 /// Cap of a single residual: keeps the cost finite whatever the model does.
@@ -749,18 +762,22 @@ impl Context<'_> {
             });
         }
         if let Some((len, ref xm, sigma)) = self.transient {
-            let ms = tr.x_m()[..len]
-                .iter()
-                .zip(xm)
-                .map(|(a, b)| (a - b).powi(2))
-                .sum::<f64>()
-                / len as f64;
-            let v = ms.sqrt() / sigma;
-            r.push(if v.is_finite() {
-                v.min(MAX_RESIDUAL)
-            } else {
-                MAX_RESIDUAL
-            });
+            // The start-up transient from a known state, pointwise: the RMS
+            // misfit of x over each of a few consecutive windows.
+            for (a, b) in transient_windows(len) {
+                let ms = tr.x_m()[a..b]
+                    .iter()
+                    .zip(&xm[a..b])
+                    .map(|(p, q)| (p - q).powi(2))
+                    .sum::<f64>()
+                    / (b - a) as f64;
+                let v = ms.sqrt() / sigma;
+                r.push(if v.is_finite() {
+                    v.min(MAX_RESIDUAL)
+                } else {
+                    MAX_RESIDUAL
+                });
+            }
         }
         r
     }
@@ -1118,7 +1135,10 @@ impl<'a> Objective<'a> {
         let full = &self.prepared.full;
         let r = full.residuals(model);
         let used = full.measured.iter().filter(|m| m.is_some()).count()
-            + usize::from(full.transient.is_some());
+            + full
+                .transient
+                .as_ref()
+                .map_or(0, |(len, _, _)| transient_windows(*len).len());
         (chi2(&r), used)
     }
 }

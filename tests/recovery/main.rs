@@ -293,7 +293,7 @@ fn exponential_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
 }
 
 #[test]
-#[ignore = "not met yet (start-up Coulomb: family right, Fs+ 2.5 % off, curve 1.3 % / 4.6 % of Fs over the start-up speeds up to 0.9 m/s; the truth costs less than the fit): see the fit issue note"]
+#[ignore = "not met: passes on this seed by a hair (Fs+ 1.9 % off) but not on others (Fs+ 4-6 % off, curve up to 50 % of Fs): the converging tail of a Coulomb start-up holds few events, and noise changes which are seen: see the fit issue note"]
 fn coulomb_from_the_start_up_at_100_hz() {
     let truth = FrictionModel::coulomb(1.744, -1.439, 4.0, 3.0, 0.0).unwrap();
     let (rep, rp, rm) = recover(truth, 100.0, false, StaticLevels::Fitted);
