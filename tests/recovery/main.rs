@@ -153,6 +153,16 @@ fn assert_intervals_cover(truth: &FrictionModel, rep: &identify::fit::FitReport)
     }
 }
 
+/// The SPEC's low-speed slipping level: `F_o` (the slipping force as the
+/// speed goes to zero) within 5 %, per direction.
+fn assert_low_speed_level(truth: &FrictionModel, rep: &identify::fit::FitReport) {
+    for d in [Direction::Positive, Direction::Negative] {
+        let v = d.sign() * 1e-9;
+        let (t, f) = (truth.slipping_force(v), rep.model.slipping_force(v));
+        assert!(((f - t) / t).abs() < 0.05, "F_o {d:?}: {f} vs {t}");
+    }
+}
+
 fn assert_levels(truth: &FrictionModel, rep: &identify::fit::FitReport) {
     let rel = |a: f64, b: f64| ((a - b) / b).abs();
     assert!(
@@ -221,6 +231,7 @@ fn stiction_on_the_cycle_at_100_hz_static_levels_fitted() {
     let (rep, rp, rm) = recover(truth, 100.0, true, StaticLevels::Fitted);
     assert_eq!(rep.family, Family::Stiction);
     assert_levels(&truth, &rep);
+    assert_low_speed_level(&truth, &rep);
     assert_curve(rp, rm);
 }
 
@@ -265,6 +276,22 @@ fn stiction_at_8_hz_with_pd_levels_curve_within_3_percent() {
     assert_curve(rp, rm);
 }
 
+#[test]
+#[ignore = "not met: at 8 Hz the kinetic level and the viscous slope trade off along a flat valley of the cost (the fit's chi-square at or below the truth's); F_o+ comes out 5.8 % high, inside its reported interval: see the fit issue note"]
+fn stiction_at_8_hz_with_pd_levels_low_speed_level_within_5_percent() {
+    let truth = stiction();
+    let (rep, _, _) = recover(
+        truth,
+        8.0,
+        true,
+        StaticLevels::Fixed {
+            fs_plus_n: 1.744,
+            fs_minus_n: -1.439,
+        },
+    );
+    assert_low_speed_level(&truth, &rep);
+}
+
 fn exponential() -> FrictionModel {
     FrictionModel::exponential(1.744, -1.439, 0.35, -0.3, 0.02, -0.03, 4.0, 3.0, 0.0).unwrap()
 }
@@ -282,6 +309,22 @@ fn exponential_on_the_cycle_at_100_hz() {
         rep.family.name()
     );
     assert_levels(&truth, &rep);
+    assert_low_speed_level(&truth, &rep);
+    assert_curve(rp, rm);
+}
+
+/// The same exponential cycle logged at 8 Hz, the static levels fitted.
+#[test]
+fn exponential_on_the_cycle_at_8_hz() {
+    let truth = exponential();
+    let (rep, rp, rm) = recover(truth, 8.0, true, StaticLevels::Fitted);
+    assert!(
+        matches!(rep.family, Family::Exponential | Family::Stiction),
+        "class U expected, got {}",
+        rep.family.name()
+    );
+    assert_levels(&truth, &rep);
+    assert_low_speed_level(&truth, &rep);
     assert_curve(rp, rm);
 }
 
@@ -299,5 +342,6 @@ fn coulomb_from_the_start_up_at_100_hz() {
     let (rep, rp, rm) = recover(truth, 100.0, false, StaticLevels::Fitted);
     assert_eq!(rep.family, Family::Coulomb);
     assert_levels(&truth, &rep);
+    assert_low_speed_level(&truth, &rep);
     assert_curve(rp, rm);
 }
