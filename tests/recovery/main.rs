@@ -296,13 +296,12 @@ fn exponential() -> FrictionModel {
     FrictionModel::exponential(1.744, -1.439, 0.35, -0.3, 0.02, -0.03, 4.0, 3.0, 0.0).unwrap()
 }
 
-/// An exponential cycle at 100 Hz, the static levels fitted: a class-U
-/// family (a stiction drop and an exponential one with a small v_o look
-/// alike), the levels and the curve.
-#[test]
-fn exponential_on_the_cycle_at_100_hz() {
+/// An exponential cycle logged at `log_hz`, the static levels fitted: a
+/// class-U family (a stiction drop and an exponential one with a small v_o
+/// look alike), the levels, F_o and the curve.
+fn exponential_cycle_recovered(log_hz: f64) {
     let truth = exponential();
-    let (rep, rp, rm) = recover(truth, 100.0, true, StaticLevels::Fitted);
+    let (rep, rp, rm) = recover(truth, log_hz, true, StaticLevels::Fitted);
     assert!(
         matches!(rep.family, Family::Exponential | Family::Stiction),
         "class U expected, got {}",
@@ -313,19 +312,14 @@ fn exponential_on_the_cycle_at_100_hz() {
     assert_curve(rp, rm);
 }
 
-/// The same exponential cycle logged at 8 Hz, the static levels fitted.
+#[test]
+fn exponential_on_the_cycle_at_100_hz() {
+    exponential_cycle_recovered(100.0);
+}
+
 #[test]
 fn exponential_on_the_cycle_at_8_hz() {
-    let truth = exponential();
-    let (rep, rp, rm) = recover(truth, 8.0, true, StaticLevels::Fitted);
-    assert!(
-        matches!(rep.family, Family::Exponential | Family::Stiction),
-        "class U expected, got {}",
-        rep.family.name()
-    );
-    assert_levels(&truth, &rep);
-    assert_low_speed_level(&truth, &rep);
-    assert_curve(rp, rm);
+    exponential_cycle_recovered(8.0);
 }
 
 #[test]
