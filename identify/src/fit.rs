@@ -262,6 +262,13 @@ impl Param {
             self.lo + (self.hi - self.lo) * s
         }
     }
+    /// z of `value` pulled 2 % of the range inside the bounds: a start
+    /// on a bound would sit where the transform is flat.
+    fn z_inside(&self, value: f64) -> f64 {
+        let (lo, hi) = (self.lo.min(self.hi), self.lo.max(self.hi));
+        let pad = 0.02 * (hi - lo);
+        self.z(value.clamp(lo + pad, hi - pad))
+    }
     fn z(&self, value: f64) -> f64 {
         let s = if self.log {
             (value.ln() - self.lo.ln()) / (self.hi.ln() - self.lo.ln())
@@ -401,6 +408,15 @@ fn spec_for(family: Family, levels: &StaticLevels, a: &TraceAnalysis, b_max: f64
 }
 
 impl Spec {
+    /// |Fs| of direction `d` the fractions refer to: the breakaway reading
+    /// or the PD level.
+    fn fs_abs(&self, d: Direction) -> f64 {
+        match d {
+            Direction::Positive => self.fs_plus.abs(),
+            Direction::Negative => self.fs_minus.abs(),
+        }
+    }
+
     fn values(&self, z: &[f64]) -> Vec<f64> {
         self.params
             .iter()
@@ -591,12 +607,11 @@ fn features(a: &TraceAnalysis, split_s: f64, floors: &Floors) -> [Option<Feature
 const TRANSIENT_WINDOWS: usize = 10;
 
 /// The windows `[a, b)` of a start-up transient of `len` samples.
-fn transient_windows(len: usize) -> Vec<(usize, usize)> {
+fn transient_windows(len: usize) -> impl Iterator<Item = (usize, usize)> {
     let k = TRANSIENT_WINDOWS.clamp(1, len.max(1));
     (0..k)
-        .map(|i| (i * len / k, ((i + 1) * len / k).max(i * len / k + 1)))
-        .filter(|(a, b)| b <= &len && a < b)
-        .collect()
+        .map(move |i| (i * len / k, ((i + 1) * len / k).max(i * len / k + 1)))
+        .filter(move |(a, b)| *b <= len && a < b)
 }
 
 /// Residual of a missing feature (or a spurious one), in standard errors.
@@ -832,16 +847,7 @@ impl Run<'_> {
             }
             return Err(Stopped.into());
         }
-        let vals = self.spec.values(z);
-        let cost = match self.spec.model_from_values(&vals, self.ctx.alpha) {
-            Ok(model) => chi2(&self.ctx.residuals(&model)),
-            Err(_) => MAX_RESIDUAL * MAX_RESIDUAL,
-        };
-        let cost = if cost.is_finite() {
-            cost
-        } else {
-            MAX_RESIDUAL * MAX_RESIDUAL
-        };
+        let cost = cost_at(self.ctx, self.spec, z, self.ctx.alpha);
         {
             let mut b = self.best.lock().unwrap_or_else(|e| e.into_inner());
             if cost < b.0 {
@@ -1138,7 +1144,7 @@ impl<'a> Objective<'a> {
             + full
                 .transient
                 .as_ref()
-                .map_or(0, |(len, _, _)| transient_windows(*len).len());
+                .map_or(0, |(len, _, _)| transient_windows(*len).count());
         (chi2(&r), used)
     }
 }
@@ -1428,6 +1434,8 @@ pub fn fit(
 fn cost_at(ctx: &Context, spec: &Spec, z: &[f64], alpha: f64) -> f64 {
     spec.model_from_values(&spec.values(z), alpha)
         .map(|m| chi2(&ctx.residuals(&m)))
+        .ok()
+        .filter(|c| c.is_finite())
         .unwrap_or(MAX_RESIDUAL * MAX_RESIDUAL)
 }
 
@@ -1496,10 +1504,7 @@ fn calibrate_levels(
                 _ => (measured.fs_minus_breakaway_n(), sim.fs_minus_breakaway_n()),
             };
             if let (Some(m), Some(s)) = (m, s) {
-                let (lo, hi) = (p.lo.min(p.hi), p.lo.max(p.hi));
-                let pad = 0.02 * (hi - lo);
-                let v = (p.value(z0[*i]) - (s - m)).clamp(lo + pad, hi - pad);
-                z0[*i] = p.z(v);
+                z0[*i] = p.z_inside(p.value(z0[*i]) - (s - m));
             }
         }
     }
@@ -1551,31 +1556,22 @@ fn valley_point(
     v0: f64,
 ) -> Vec<f64> {
     let ix = |d: Direction| usize::from(d == Direction::Negative);
-    let fs = |d: Direction| match d {
-        Direction::Positive => spec.fs_plus.abs(),
-        Direction::Negative => spec.fs_minus.abs(),
-    };
-    let level = |d: Direction| balance[ix(d)].map(|(f, v)| (f - b[ix(d)] * v) / fs(d));
-    let inside = |p: &Param, v: f64| {
-        let (lo, hi) = (p.lo.min(p.hi), p.lo.max(p.hi));
-        let pad = 0.02 * (hi - lo);
-        p.z(v.clamp(lo + pad, hi - pad))
-    };
+    let level = |d: Direction| balance[ix(d)].map(|(f, v)| (f - b[ix(d)] * v) / spec.fs_abs(d));
     spec.params
         .iter()
         .zip(z_levels)
         .map(|(p, &z)| match p.kind {
             Kind::FsPlus | Kind::FsMinus => z,
-            Kind::B(d) => inside(p, b[ix(d)]),
-            Kind::F0Frac(d) => level(d).map_or(p.z(p.guess), |l| inside(p, l)),
+            Kind::B(d) => p.z_inside(b[ix(d)]),
+            Kind::F0Frac(d) => level(d).map_or(p.z(p.guess), |l| p.z_inside(l)),
             Kind::DropFrac(d) => level(d).map_or(p.z(p.guess), |l| {
                 // Over a slip the drop has not fully opened: the mean
                 // friction is Fs - dF (1 - <e^(-v/v0)>) + b v̄, not Fs - dF + b v̄.
                 let v_bar = balance[ix(d)].map_or(0.0, |(_, v)| v);
                 let open = 1.0 - mean_exp_over_slip(v_bar, v0);
-                inside(p, (1.0 - l) / open.max(0.05))
+                p.z_inside((1.0 - l) / open.max(0.05))
             }),
-            Kind::V0(_) => inside(p, v0),
+            Kind::V0(_) => p.z_inside(v0),
         })
         .collect()
 }
@@ -1670,12 +1666,9 @@ fn profile(
                 }
                 v
             };
-            let cost_at = |o: &[f64]| -> f64 {
+            let cost_of_others = |o: &[f64]| -> f64 {
                 evals.fetch_add(1, Ordering::Relaxed);
-                let v = spec.values(&full(o));
-                spec.model_from_values(&v, alpha)
-                    .map(|m| chi2(&ctx.residuals(&m)))
-                    .unwrap_or(MAX_RESIDUAL * MAX_RESIDUAL)
+                cost_at(ctx, spec, &full(o), alpha)
             };
             // Start the others on the valley: moving a level (or a slope)
             // alone climbs straight out of it, and a short inner search
@@ -1685,9 +1678,10 @@ fn profile(
                 others[jo] = follow_valley(spec, balance, z, j, &full(&others));
             }
             let best = if k == 1 {
-                cost_at(&others)
+                cost_of_others(&others)
             } else {
-                let (c, o) = inner_nelder_mead(&cost_at, others.clone(), spec, i, INNER_BUDGET);
+                let (c, o) =
+                    inner_nelder_mead(&cost_of_others, others.clone(), spec, i, INNER_BUDGET);
                 others = o;
                 c
             };
@@ -1754,10 +1748,7 @@ fn follow_valley(
     let Some((_, v_bar)) = balance[usize::from(d == Direction::Negative)] else {
         return cur[j];
     };
-    let fs = match d {
-        Direction::Positive => spec.fs_plus.abs(),
-        Direction::Negative => spec.fs_minus.abs(),
-    };
+    let fs = spec.fs_abs(d);
     // The mean slipping level over a slip: the kinetic level of stiction;
     // for the exponential family `Fs - dF·open`, with `open` the part of
     // the drop open on average while slipping (see `mean_exp_over_slip`).
@@ -1902,12 +1893,7 @@ fn candidate(
     // along the valley of correlated parameters, e.g. kinetic level against
     // viscous slope), widened by a profile check along each axis.
     let threshold = cost + 3.84 * goodness.reduced_chi2.max(1.0);
-    let f = |zz: &[f64]| -> f64 {
-        let v = spec.values(zz);
-        spec.model_from_values(&v, alpha)
-            .map(|m| chi2(&ctx.residuals(&m)))
-            .unwrap_or(MAX_RESIDUAL * MAX_RESIDUAL)
-    };
+    let f = |zz: &[f64]| -> f64 { cost_at(ctx, spec, zz, alpha) };
     let mut z_lo = z.to_vec();
     let mut z_hi = z.to_vec();
     for (c, zz) in visited {

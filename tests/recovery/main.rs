@@ -10,6 +10,7 @@
 //! asserted only where it is identifiable.
 
 use std::sync::atomic::AtomicBool;
+use std::sync::OnceLock;
 
 use identify::controller::*;
 use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, FitProgress, StaticLevels};
@@ -224,118 +225,115 @@ fn stiction() -> FrictionModel {
     FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0).unwrap()
 }
 
-/// A stiction cycle logged at 100 Hz, the static levels fitted too.
-#[test]
-fn stiction_on_the_cycle_at_100_hz_static_levels_fitted() {
-    let truth = stiction();
-    let (rep, rp, rm) = recover(truth, 100.0, true, StaticLevels::Fitted);
-    assert_eq!(rep.family, Family::Stiction);
-    assert_levels(&truth, &rep);
-    assert_low_speed_level(&truth, &rep);
-    assert_curve(rp, rm);
-}
+/// A fit and its curve misfit per direction, made once per case and shared
+/// by the tests that ask different things of it.
+type Recovered = (identify::fit::FitReport, f64, f64);
 
-#[test]
-fn stiction_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
-    let truth = stiction();
-    let (rep, _, _) = recover(truth, 100.0, true, StaticLevels::Fitted);
-    assert_intervals_cover(&truth, &rep);
+const PD_LEVELS: StaticLevels = StaticLevels::Fixed {
+    fs_plus_n: 1.744,
+    fs_minus_n: -1.439,
+};
+
+/// A stiction cycle logged at 100 Hz, the static levels fitted too.
+fn stiction_100_hz_fitted() -> &'static Recovered {
+    static FIT: OnceLock<Recovered> = OnceLock::new();
+    FIT.get_or_init(|| recover(stiction(), 100.0, true, StaticLevels::Fitted))
 }
 
 /// The 8 Hz log of Figure 4.9's kind with the static levels from the PD
-/// experiment: the family, and intervals that cover the truth or say "not
-/// identifiable" (the kinetic level and the viscous slope trade off over the
-/// narrow band of speeds a 2 cm cycle reaches).
-#[test]
-fn stiction_at_8_hz_with_pd_levels_family_and_honest_intervals() {
-    let truth = stiction();
-    let (rep, _, _) = recover(
-        truth,
-        8.0,
-        true,
-        StaticLevels::Fixed {
-            fs_plus_n: 1.744,
-            fs_minus_n: -1.439,
-        },
-    );
-    assert_eq!(rep.family, Family::Stiction);
-    assert_intervals_cover(&truth, &rep);
-}
-
-#[test]
-fn stiction_at_8_hz_with_pd_levels_curve_within_3_percent() {
-    let (_, rp, rm) = recover(
-        stiction(),
-        8.0,
-        true,
-        StaticLevels::Fixed {
-            fs_plus_n: 1.744,
-            fs_minus_n: -1.439,
-        },
-    );
-    assert_curve(rp, rm);
-}
-
-#[test]
-#[ignore = "not met: at 8 Hz the kinetic level and the viscous slope trade off along a flat valley of the cost (the fit's chi-square at or below the truth's); F_o+ comes out 5.8 % high, inside its reported interval: see the fit issue note"]
-fn stiction_at_8_hz_with_pd_levels_low_speed_level_within_5_percent() {
-    let truth = stiction();
-    let (rep, _, _) = recover(
-        truth,
-        8.0,
-        true,
-        StaticLevels::Fixed {
-            fs_plus_n: 1.744,
-            fs_minus_n: -1.439,
-        },
-    );
-    assert_low_speed_level(&truth, &rep);
+/// experiment.
+fn stiction_8_hz_pd() -> &'static Recovered {
+    static FIT: OnceLock<Recovered> = OnceLock::new();
+    FIT.get_or_init(|| recover(stiction(), 8.0, true, PD_LEVELS))
 }
 
 fn exponential() -> FrictionModel {
     FrictionModel::exponential(1.744, -1.439, 0.35, -0.3, 0.02, -0.03, 4.0, 3.0, 0.0).unwrap()
 }
 
-/// An exponential cycle logged at `log_hz`, the static levels fitted: a
-/// class-U family (a stiction drop and an exponential one with a small v_o
-/// look alike), the levels, F_o and the curve.
-fn exponential_cycle_recovered(log_hz: f64) {
-    let truth = exponential();
-    let (rep, rp, rm) = recover(truth, log_hz, true, StaticLevels::Fitted);
+/// An exponential cycle logged at 100 Hz, the static levels fitted.
+fn exponential_100_hz_fitted() -> &'static Recovered {
+    static FIT: OnceLock<Recovered> = OnceLock::new();
+    FIT.get_or_init(|| recover(exponential(), 100.0, true, StaticLevels::Fitted))
+}
+
+/// The SPEC's estimates: static levels within 2 %, F_o within 5 %, the
+/// slipping curve within 3 % of Fs.
+fn assert_estimates(truth: &FrictionModel, (rep, rp, rm): &Recovered) {
+    assert_levels(truth, rep);
+    assert_low_speed_level(truth, rep);
+    assert_curve(*rp, *rm);
+}
+
+/// A class-U family: a stiction drop and an exponential one with a small
+/// v_o look alike.
+fn assert_class_u(rep: &identify::fit::FitReport) {
     assert!(
         matches!(rep.family, Family::Exponential | Family::Stiction),
         "class U expected, got {}",
         rep.family.name()
     );
-    assert_levels(&truth, &rep);
-    assert_low_speed_level(&truth, &rep);
-    assert_curve(rp, rm);
+}
+
+#[test]
+fn stiction_on_the_cycle_at_100_hz_static_levels_fitted() {
+    let rec = stiction_100_hz_fitted();
+    assert_eq!(rec.0.family, Family::Stiction);
+    assert_estimates(&stiction(), rec);
+}
+
+#[test]
+fn stiction_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
+    assert_intervals_cover(&stiction(), &stiction_100_hz_fitted().0);
+}
+
+/// The family, and intervals that cover the truth or say "not
+/// identifiable" (the kinetic level and the viscous slope trade off over the
+/// narrow band of speeds a 2 cm cycle reaches).
+#[test]
+fn stiction_at_8_hz_with_pd_levels_family_and_honest_intervals() {
+    let rep = &stiction_8_hz_pd().0;
+    assert_eq!(rep.family, Family::Stiction);
+    assert_intervals_cover(&stiction(), rep);
+}
+
+#[test]
+fn stiction_at_8_hz_with_pd_levels_curve_within_3_percent() {
+    let (_, rp, rm) = stiction_8_hz_pd();
+    assert_curve(*rp, *rm);
+}
+
+#[test]
+#[ignore = "not met: at 8 Hz the kinetic level and the viscous slope trade off along a flat valley of the cost (the fit's chi-square at or below the truth's); F_o+ comes out 5.8 % high, inside its reported interval: see the fit issue note"]
+fn stiction_at_8_hz_with_pd_levels_low_speed_level_within_5_percent() {
+    assert_low_speed_level(&stiction(), &stiction_8_hz_pd().0);
 }
 
 #[test]
 fn exponential_on_the_cycle_at_100_hz() {
-    exponential_cycle_recovered(100.0);
+    let rec = exponential_100_hz_fitted();
+    assert_class_u(&rec.0);
+    assert_estimates(&exponential(), rec);
 }
 
+/// The same exponential cycle logged at 8 Hz, the static levels fitted.
 #[test]
 fn exponential_on_the_cycle_at_8_hz() {
-    exponential_cycle_recovered(8.0);
+    let rec = recover(exponential(), 8.0, true, StaticLevels::Fitted);
+    assert_class_u(&rec.0);
+    assert_estimates(&exponential(), &rec);
 }
 
 #[test]
 fn exponential_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
-    let truth = exponential();
-    let (rep, _, _) = recover(truth, 100.0, true, StaticLevels::Fitted);
-    assert_intervals_cover(&truth, &rep);
+    assert_intervals_cover(&exponential(), &exponential_100_hz_fitted().0);
 }
 
 #[test]
 #[ignore = "not met: passes on this seed by a hair (Fs+ 1.9 % off) but not on others (Fs+ 4-6 % off, curve up to 50 % of Fs): the converging tail of a Coulomb start-up holds few events, and noise changes which are seen: see the fit issue note"]
 fn coulomb_from_the_start_up_at_100_hz() {
     let truth = FrictionModel::coulomb(1.744, -1.439, 4.0, 3.0, 0.0).unwrap();
-    let (rep, rp, rm) = recover(truth, 100.0, false, StaticLevels::Fitted);
-    assert_eq!(rep.family, Family::Coulomb);
-    assert_levels(&truth, &rep);
-    assert_low_speed_level(&truth, &rep);
-    assert_curve(rp, rm);
+    let rec = recover(truth, 100.0, false, StaticLevels::Fitted);
+    assert_eq!(rec.0.family, Family::Coulomb);
+    assert_estimates(&truth, &rec);
 }

@@ -3,6 +3,23 @@
 //! for each backend's pool type. The only per-backend pieces are the claim
 //! statement and the statement that stores an upload with its result.
 
+/// Binds a `NewDataset`'s nine columns to `$1`..`$9`, in table order.
+macro_rules! bind_new_dataset {
+    ($q:expr, $d:expr) => {
+        $q.bind(&$d.id)
+            .bind(&$d.lab_id)
+            .bind(&$d.rig_id)
+            .bind($d.kind.as_str())
+            .bind(&$d.content_type)
+            .bind(&$d.raw_body)
+            .bind(&$d.metadata_raw)
+            .bind(&$d.experiment)
+            .bind($d.created_at_ms)
+    };
+}
+
+pub(crate) use bind_new_dataset;
+
 macro_rules! impl_store {
     ($store:ty, $db:ty, $backend:literal, $claim_sql:expr, $upload_with_result_sql:expr) => {
         #[async_trait::async_trait]
@@ -81,21 +98,13 @@ macro_rules! impl_store {
             }
 
             async fn insert_dataset(&self, d: &$crate::store::NewDataset) -> $crate::store::StoreResult<()> {
-                sqlx::query(
+                let q = sqlx::query(
                     "INSERT INTO datasets (id, lab_id, rig_id, kind, content_type, raw_body, metadata_raw, experiment, created_at_ms) \
                      VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9)",
-                )
-                .bind(&d.id)
-                .bind(&d.lab_id)
-                .bind(&d.rig_id)
-                .bind(d.kind.as_str())
-                .bind(&d.content_type)
-                .bind(&d.raw_body)
-                .bind(&d.metadata_raw)
-                .bind(&d.experiment)
-                .bind(d.created_at_ms)
-                .execute(&self.write)
-                .await?;
+                );
+                $crate::store::sql::bind_new_dataset!(q, d)
+                    .execute(&self.write)
+                    .await?;
                 Ok(())
             }
 
@@ -124,16 +133,7 @@ macro_rules! impl_store {
                 derived: Option<&str>,
                 error: Option<&str>,
             ) -> $crate::store::StoreResult<()> {
-                sqlx::query($upload_with_result_sql)
-                    .bind(&d.id)
-                    .bind(&d.lab_id)
-                    .bind(&d.rig_id)
-                    .bind(d.kind.as_str())
-                    .bind(&d.content_type)
-                    .bind(&d.raw_body)
-                    .bind(&d.metadata_raw)
-                    .bind(&d.experiment)
-                    .bind(d.created_at_ms)
+                $crate::store::sql::bind_new_dataset!(sqlx::query($upload_with_result_sql), d)
                     .bind(derived)
                     .bind(error)
                     .execute(&self.write)
