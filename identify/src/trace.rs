@@ -505,10 +505,11 @@ fn make_stick(
     let mut xs: Vec<f64> = x[i..=end].to_vec();
     let xm = median(&mut xs);
     let mut start_s = if i > 0 { 0.5 * (t[i - 1] + t[i]) } else { t[0] };
-    let mut end_s = if end + 1 < n {
-        departure_time(t, x, i, end, xm, tol).unwrap_or(0.5 * (t[end] + t[end + 1]))
-    } else {
-        t[end]
+    let departure = rest_edge(t, x, i, end, xm, tol, true);
+    let mut end_s = match (&departure, end + 1 < n) {
+        (Some(d), _) => d.at_s,
+        (None, true) => 0.5 * (t[end] + t[end + 1]),
+        (None, false) => t[end],
     };
     let side = if xm > tol {
         Side::Plus
@@ -527,7 +528,17 @@ fn make_stick(
     // A stop of a sample or two is a reversal: the force already exceeded
     // the far static level when the mass stopped, so the force as it leaves
     // says nothing about that level.
-    let reversal = end_s - start_s < 3.0 * log_interval_s;
+    //
+    // So is a plateau whose arrival and departure, each timed from its
+    // parabola, meet: the mass decelerated into the noise band and came
+    // back out without resting, however long the band makes it look. Told
+    // by its apparent dwell alone, a turn's reading would come and go as a
+    // parameter moves that dwell across the bound.
+    let met = match (rest_edge(t, x, i, end, xm, tol, false), &departure) {
+        (Some(a), Some(d)) => d.at_s - a.at_s < 0.5 * (a.band_s + d.band_s),
+        _ => false,
+    };
+    let reversal = end_s - start_s < 3.0 * log_interval_s || met;
     if reversal && i > 0 && end + 1 < n {
         // No rest to leave: the motion's turning point, from a parabola
         // through the samples on both sides, times it without the noise
@@ -620,29 +631,72 @@ fn apex_time(t: &[f64], x: &[f64], a: usize, b: usize) -> Option<f64> {
     (c2 != 0.0).then(|| t0 - c1 / (2.0 * c2))
 }
 
-/// When the mass left the plateau at `level` that ends at sample `end`.
+/// An edge of a plateau, timed by [`rest_edge`].
+struct RestEdge {
+    at_s: f64,
+    /// How long the motion took to cross the noise band from rest: the
+    /// resolution of the time.
+    band_s: f64,
+}
+
+/// When the mass left the plateau at `level` that ends at sample `end`
+/// (`leaving`), or reached the one that starts at sample `i`.
 ///
 /// From rest under a nearly constant net force the departure is a parabola,
 /// `|x - level| = a (t - t0)^2 / 2`, so `sqrt|x - level|` is a line in t
-/// that crosses zero at t0. Fitting it to the first moving samples (clear of
-/// the noise, before the controller's response bends the motion) gives a
-/// departure time that does not move with the noise level or the logging
-/// rate, as the last sample inside the rest tolerance does. `None` when
-/// fewer than two samples qualify (slow logging): then the midpoint rule.
-fn departure_time(t: &[f64], x: &[f64], i: usize, end: usize, level: f64, tol: f64) -> Option<f64> {
+/// that crosses zero at t0; an arrival is the same run backwards. Fitting it
+/// to the nearest moving samples (clear of the noise, before the
+/// controller's response bends the motion) gives a time that does not move
+/// with the noise level or the logging rate, as the last sample inside the
+/// rest tolerance does. `None` when fewer than two samples qualify (slow
+/// logging) or the motion turns before it clears the noise: then the
+/// midpoint rule.
+fn rest_edge(
+    t: &[f64],
+    x: &[f64],
+    i: usize,
+    end: usize,
+    level: f64,
+    tol: f64,
+    leaving: bool,
+) -> Option<RestEdge> {
     let n = t.len();
-    let dir = (x[end + 1] - level).signum();
+    let (anchor, first) = if leaving {
+        (end, end + 1)
+    } else {
+        (i, i.checked_sub(1)?)
+    };
+    if first >= n || end + 1 >= n {
+        return None;
+    }
+    let dir = (x[first] - level).signum();
     let (lo, hi) = (1.5 * tol, 6.0 * tol);
     let (mut m, mut st, mut sy, mut stt, mut sty) = (0.0, 0.0, 0.0, 0.0, 0.0);
     let mut prev = f64::NEG_INFINITY;
-    for k in end + 1..n {
+    // Only a slip that runs on past `hi` is a departure from rest under a
+    // steady force: a small one (the creeping tail of a converging
+    // transient) turns under the controller's response before it leaves the
+    // noise, and a line through its few samples points anywhere.
+    let mut cleared = false;
+    let mut next = Some(first);
+    while let Some(k) = next {
+        next = if leaving {
+            (k + 1 < n).then_some(k + 1)
+        } else {
+            k.checked_sub(1)
+        };
         let d = dir * (x[k] - level);
-        if d > hi || d < prev {
+        if d > hi {
+            cleared = true;
+            break;
+        }
+        if d < prev {
             break;
         }
         prev = d;
         if d >= lo {
-            let (tk, y) = (t[k] - t[end], d.sqrt());
+            // Time away from the plateau, positive on both sides.
+            let (tk, y) = ((t[k] - t[anchor]).abs(), d.sqrt());
             m += 1.0;
             st += tk;
             sy += y;
@@ -650,7 +704,7 @@ fn departure_time(t: &[f64], x: &[f64], i: usize, end: usize, level: f64, tol: f
             sty += tk * y;
         }
     }
-    if m < 2.0 {
+    if m < 2.0 || !cleared {
         return None;
     }
     let den = m * stt - st * st;
@@ -661,9 +715,16 @@ fn departure_time(t: &[f64], x: &[f64], i: usize, end: usize, level: f64, tol: f
     if slope <= 0.0 {
         return None;
     }
-    let icpt = (sy - slope * st) / m;
-    let t0 = t[end] - icpt / slope;
-    Some(t0.clamp(t[i], t[end + 1]))
+    let back = (sy - slope * st) / m / slope;
+    let at_s = if leaving {
+        (t[end] - back).clamp(t[i], t[end + 1])
+    } else {
+        (t[i] + back).clamp(t[i - 1], t[end])
+    };
+    Some(RestEdge {
+        at_s,
+        band_s: lo.sqrt() / slope,
+    })
 }
 
 /// Time at which x crosses `target` between samples `a` and `b`, by linear

@@ -330,7 +330,7 @@ fn exponential_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
 }
 
 #[test]
-#[ignore = "not met: passes on this seed by a hair (Fs+ 1.9 % off) but not on others (Fs+ 4-6 % off, curve up to 50 % of Fs): the converging tail of a Coulomb start-up holds few events, and noise changes which are seen: see the fit issue note"]
+#[ignore = "not met: over seeds 11-18 the fit's Fs+/Fs- scatter from -2.9 % to +3.9 % (the breakaway readings of a start-up's five sticks differ by design, and their mean and spread blur the levels), and on this seed Fs- is 3.3 % off: see the fit issue note"]
 fn coulomb_from_the_start_up_at_100_hz() {
     let truth = FrictionModel::coulomb(1.744, -1.439, 4.0, 3.0, 0.0).unwrap();
     let rec = recover(truth, 100.0, false, StaticLevels::Fitted);

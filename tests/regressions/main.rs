@@ -1,0 +1,147 @@
+//! Regressions: behaviour that was once wrong, each test named after what
+//! it keeps right.
+//!
+//! Both cases are the rig's Coulomb start-up transient (Table 4.10's PID
+//! from rest at x = 0.3 m): it overshoots once without stopping, then sticks
+//! five times ever nearer the target, the last stick 3 position quanta off
+//! it and 108 s long. Found while fitting it: the analysis of a clean
+//! simulated log disagreed with that of the noisy measured one, and the fit
+//! chased the difference.
+
+use identify::controller::Experiment;
+use identify::friction::FrictionModel;
+use identify::simulate::{simulate, EventKind, Record, SimOptions};
+use identify::synthetic::{rig_trace, LoggerOptions};
+use identify::trace::{analyze, AnalysisOptions};
+
+const Q_M: f64 = 0.000245;
+
+fn coulomb(fs_plus_n: f64) -> FrictionModel {
+    FrictionModel::coulomb(fs_plus_n, -1.439, 4.0, 3.0, 0.0).unwrap()
+}
+
+fn clean_log(model: &FrictionModel) -> identify::trace::Trace {
+    rig_trace(
+        model,
+        &Experiment::table_4_10(),
+        &LoggerOptions {
+            duration_s: 240.0,
+            log_hz: 100.0,
+            noise_m: 0.0,
+            skip_s: 0.0,
+            seed: 1,
+        },
+    )
+    .unwrap()
+}
+
+/// How late a Coulomb departure from a stick at `x_m` is seen: its net
+/// force starts at zero and grows with the integral ramp `r = Ki |x|`, so
+/// the mass moves `r τ³ / 6m` and takes `(6 m d / r)^(1/3)` to clear the
+/// analysis' fitting band (from d = 1.5 rest tolerances). The parabola
+/// fit recovers part of it; this bounds the rest.
+fn coulomb_departure_lag_s(x_m: f64, rest_tol_m: f64) -> f64 {
+    let exp = Experiment::table_4_10();
+    let ramp = exp.controller.gains.ki * x_m.abs();
+    (6.0 * exp.mass_kg * 1.5 * rest_tol_m / ramp).cbrt()
+}
+
+/// How the fit reads a rig log: with the noise of the measured trace
+/// (here 5e-5 m of sensor noise and the quantization's q/sqrt 12), which
+/// widens the rest tolerance to about two quanta.
+fn as_the_fit_reads() -> AnalysisOptions {
+    AnalysisOptions {
+        noise_m: Some(5e-5f64.hypot(Q_M / 12f64.sqrt())),
+        ..AnalysisOptions::for_quantum(Q_M)
+    }
+}
+
+/// The simulator's own sticks that end in a breakaway: (x, dwell).
+fn true_sticks(model: &FrictionModel) -> Vec<(f64, f64)> {
+    let tr = simulate(
+        model,
+        &Experiment::table_4_10(),
+        &SimOptions::new(240.0, Record::EveryPeriod).unwrap(),
+    );
+    let mut out = Vec::new();
+    for w in tr.events.windows(2) {
+        if let (EventKind::Stick { .. }, EventKind::Breakaway { .. }) = (w[0].kind, w[1].kind) {
+            out.push((w[0].x_m, w[1].t_s - w[0].t_s));
+        }
+    }
+    out
+}
+
+/// A stick a few quanta off the target leaves it creeping: the slip that
+/// ends it turns under the controller before it clears the noise band, so
+/// its departure cannot be timed from a parabola. It once was, from two
+/// samples near the slip's end: the line pointed back to the stick's start,
+/// and a 108 s stick was read as a turn with no dwell.
+#[test]
+fn a_creeping_departure_keeps_its_stick_and_dwell() {
+    let model = coulomb(1.744);
+    let truth = true_sticks(&model);
+    let a = analyze(&clean_log(&model), &AnalysisOptions::for_quantum(Q_M));
+    for (x, dwell) in truth.iter().filter(|(_, d)| *d > 0.5) {
+        // The log reads the nearest quantum; the arrival is read to a
+        // logging interval, the departure late by up to its lag, and for
+        // the slowest ramps later still: as the mass creeps, the
+        // proportional term takes back Kp·q = 0.005 N per quantum of a ramp
+        // of 0.03 N/s. One percent of the dwell covers it.
+        let found = a
+            .sticks
+            .iter()
+            .find(|s| (s.x_m - x).abs() <= Q_M)
+            .unwrap_or_else(|| panic!("no stick found at x = {x} m"));
+        let late = found.dwell_s - dwell;
+        assert!(
+            late >= -0.01
+                && late <= 0.01 + coulomb_departure_lag_s(*x, a.rest_tolerance_m) + 0.01 * dwell,
+            "stick at {x} m: dwell {} s read, {dwell} s true",
+            found.dwell_s
+        );
+        assert!(found.breakaway_force_n.is_some(), "stick at {x} m unread");
+    }
+}
+
+/// The first overshoot turns at x = -0.208 m without resting: the force
+/// there (2.8 N) already exceeds Fs+. Quantization makes the turn a plateau
+/// of three or four samples, and once its apparent dwell crossed three
+/// logging intervals it was read as a breakaway at 2.8 N: a 60 % reading of
+/// Fs+ that came and went as Fs+ moved by 2 %. A turn is told now by its
+/// arrival and departure, each timed from its parabola, meeting.
+#[test]
+fn a_turn_is_never_read_as_a_breakaway() {
+    for scale in [0.96, 0.98, 1.0, 1.02, 1.04] {
+        let model = coulomb(1.744 * scale);
+        let a = analyze(&clean_log(&model), &as_the_fit_reads());
+        let turn = a
+            .sticks
+            .iter()
+            .find(|s| (s.x_m + 0.208).abs() < 0.002)
+            .expect("the overshoot's turn is a plateau of the log");
+        assert_eq!(
+            turn.breakaway_force_n, None,
+            "Fs+ x {scale}: the turn at {} m read as a breakaway",
+            turn.x_m
+        );
+        // What is read is a breakaway: the static level, late by at most
+        // the force ramp over the departure's lag, and a force quantum.
+        let ki = Experiment::table_4_10().controller.gains.ki;
+        for s in a.sticks.iter().filter(|s| s.breakaway_force_n.is_some()) {
+            let f = s.breakaway_force_n.unwrap();
+            let fs = if f > 0.0 {
+                model.fs_plus_n()
+            } else {
+                model.fs_minus_n()
+            };
+            let lag_n = ki * s.x_m.abs() * coulomb_departure_lag_s(s.x_m, a.rest_tolerance_m);
+            let late = (f - fs) * fs.signum();
+            assert!(
+                late > -0.0037 && late < lag_n + 0.0037,
+                "Fs+ x {scale}: stick at {} m read {f} N against {fs} N",
+                s.x_m
+            );
+        }
+    }
+}
