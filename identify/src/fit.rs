@@ -238,6 +238,17 @@ enum Kind {
     B(Direction),
 }
 
+impl Kind {
+    /// The direction of motion whose slips the parameter shapes.
+    fn direction(self) -> Direction {
+        match self {
+            Kind::FsPlus => Direction::Positive,
+            Kind::FsMinus => Direction::Negative,
+            Kind::F0Frac(d) | Kind::DropFrac(d) | Kind::V0(d) | Kind::B(d) => d,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Param {
     kind: Kind,
@@ -1072,7 +1083,11 @@ fn prepare<'a>(trace: &Trace, exp: &'a Experiment, options: &FitOptions) -> Resu
     // Coarse stage on the first stretch of the trace (enough cycles for the
     // averages), refinement and uncertainty on all of it.
     let full_s = window.duration_s();
-    let coarse_s = if full_s > 1.5 * COARSE_WINDOW_S {
+    // A transient from a known state is one story, not a cycle repeated:
+    // a window that cut its last sticks would leave the coarse stage free
+    // to move the levels their breakaways pin, and the refinement would
+    // start from there.
+    let coarse_s = if full_s > 1.5 * COARSE_WINDOW_S && !matches!(start, Start::Known { .. }) {
         measured_a
             .period_s
             .map_or(COARSE_WINDOW_S, |p| (6.0 * p).max(COARSE_WINDOW_S))
@@ -1369,25 +1384,43 @@ pub fn fit(
             }
         }
     }
-    // The static levels' intervals also carry the noise's systematic
-    // shift of the breakaway readings (see `reading_noise_bias`), with the
-    // noise read off the trace less its quantization part.
+    // The static levels' intervals also carry what no chi-square of the
+    // fit shows:
+    // - the noise's systematic shift of the breakaway readings (see
+    //   `reading_noise_bias`), with the noise read off the trace less its
+    //   quantization part;
+    // - the grain of a sampled breakaway: the rig breaks free at the first
+    //   controller period whose (truncated) force exceeds the level, so a
+    //   level anywhere within one period's ramp (Ki·|x|·T at the side's
+    //   mean stick position) and one force quantum of it makes the same
+    //   motion, and the cost is flat across that width.
     {
         let c = &mut candidates[0];
         let q = exp.quantization.position_m;
         let sigma = (measured_a.noise_m.powi(2) - q * q / 12.0).max(0.0).sqrt();
-        if sigma > 0.0 && c.parameters.iter().any(|p| p.name.starts_with("fs_")) {
-            let (bp, bm) = ctx.reading_noise_bias(&c.model, sigma);
+        if c.parameters.iter().any(|p| p.name.starts_with("fs_")) {
+            let (bp, bm) = if sigma > 0.0 {
+                c.evaluations += 4;
+                ctx.reading_noise_bias(&c.model, sigma)
+            } else {
+                (0.0, 0.0)
+            };
+            let grain = |side: &crate::trace::SideStats| {
+                exp.quantization.force_n
+                    + exp.controller.gains.ki.abs()
+                        * side.mean_x_m.abs()
+                        * exp.controller.implementation.period_s()
+            };
             for p in c.parameters.iter_mut() {
+                // Sticks at x < 0 break away towards positive x.
                 let b = match p.name.as_str() {
-                    "fs_plus_n" => bp.abs(),
-                    "fs_minus_n" => bm.abs(),
+                    "fs_plus_n" => bp.abs().hypot(grain(&measured_a.minus)),
+                    "fs_minus_n" => bm.abs().hypot(grain(&measured_a.plus)),
                     _ => continue,
                 };
                 p.lower -= b;
                 p.upper += b;
             }
-            c.evaluations += 4;
         }
     }
     let best = candidates[0].clone();
@@ -1646,7 +1679,17 @@ fn profile(
     let k = z.len();
     let evals = AtomicU64::new(0);
     let edge = |i: usize, dir: f64| -> f64 {
-        let mut others: Vec<f64> = (0..k).filter(|&j| j != i).map(|j| z[j]).collect();
+        // The others re-optimised: those of the same direction of motion.
+        // A direction's level, drop, velocity scale and slope trade off
+        // along its own slips; the other direction's hardly move with
+        // them, and a short inner search spread over all of them would
+        // re-optimise none (the exponential family has seven others).
+        let free: Vec<usize> = (0..k)
+            .filter(|&j| {
+                j != i && spec.params[j].kind.direction() == spec.params[i].kind.direction()
+            })
+            .collect();
+        let mut others: Vec<f64> = free.iter().map(|&j| z[j]).collect();
         let mut last = z[i];
         let (mut over, mut edge_z) = (0, None);
         for off in OFFSETS {
@@ -1655,14 +1698,10 @@ fn profile(
             }
             let zi = z[i] + dir * off;
             let full = |o: &[f64]| -> Vec<f64> {
-                let mut v = Vec::with_capacity(k);
-                let mut it = o.iter();
-                for j in 0..k {
-                    v.push(if j == i {
-                        zi
-                    } else {
-                        *it.next().expect("k-1 others")
-                    });
+                let mut v = z.to_vec();
+                v[i] = zi;
+                for (&j, &oj) in free.iter().zip(o) {
+                    v[j] = oj;
                 }
                 v
             };
@@ -1674,14 +1713,15 @@ fn profile(
             // alone climbs straight out of it, and a short inner search
             // would not find its way back.
             if let Some(j) = valley_partner(spec, i) {
-                let jo = if j < i { j } else { j - 1 };
-                others[jo] = follow_valley(spec, balance, z, j, &full(&others));
+                if let Some(jo) = free.iter().position(|&f| f == j) {
+                    others[jo] = follow_valley(spec, balance, z, j, &full(&others));
+                }
             }
-            let best = if k == 1 {
+            let best = if free.is_empty() {
                 cost_of_others(&others)
             } else {
                 let (c, o) =
-                    inner_nelder_mead(&cost_of_others, others.clone(), spec, i, INNER_BUDGET);
+                    inner_nelder_mead(&cost_of_others, others.clone(), spec, &free, INNER_BUDGET);
                 others = o;
                 c
             };
@@ -1797,16 +1837,10 @@ fn inner_nelder_mead(
     f: &dyn Fn(&[f64]) -> f64,
     x0: Vec<f64>,
     spec: &Spec,
-    skip: usize,
+    free: &[usize],
     budget: u64,
 ) -> (f64, Vec<f64>) {
-    let steps: Vec<f64> = spec
-        .params
-        .iter()
-        .enumerate()
-        .filter(|(j, _)| *j != skip)
-        .map(|(_, p)| 0.3 * p.step)
-        .collect();
+    let steps: Vec<f64> = free.iter().map(|&j| 0.3 * spec.params[j].step).collect();
     let mut simplex = vec![x0.clone()];
     for (j, st) in steps.iter().enumerate() {
         let mut v = x0.clone();

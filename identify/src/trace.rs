@@ -447,6 +447,49 @@ fn find_sticks(
 ) -> Vec<Stick> {
     let n = t.len();
     let mut sticks = Vec::new();
+    // How long the motion took to cross one more band of `rest_tol` beyond
+    // the plateau at `level`, just before sample `a` (`dir` the direction it
+    // came in) or just after sample `b`: the local pace of the motion.
+    // Only the motion adjoining the plateau counts: the search gives up
+    // where the samples leave the band on the other side.
+    let pace = |a: usize, b: usize, level: f64, dir: f64| {
+        let cross = |d: f64| {
+            if d >= 1.5 * rest_tol {
+                Some(true)
+            } else if d < -rest_tol {
+                Some(false)
+            } else {
+                None
+            }
+        };
+        let before = (0..a)
+            .rev()
+            .find_map(|k| cross(dir * (level - x[k])).map(|c| (c, k)))
+            .and_then(|(c, k)| c.then(|| t[a] - t[k]));
+        let after = (b + 1..n)
+            .find_map(|k| cross(dir * (x[k] - level)).map(|c| (c, k)))
+            .and_then(|(c, k)| c.then(|| t[k] - t[b]));
+        before.unwrap_or(0.0).max(after.unwrap_or(0.0))
+    };
+    // A slow passage (the start or end of a slip, or the creeping tail of a
+    // converging transient, where the mass moves less than the tolerance
+    // for a while) goes in and out in the same direction; a stick that ends
+    // one motion and starts the next usually reverses. A plateau entered
+    // and left in one direction is a passage unless it lasts well beyond
+    // the time the motion either side of it takes to cross a band, and
+    // beyond what slow slipping can (a fixed floor, for the fast slips of
+    // a limit cycle whose pace a slow log cannot resolve).
+    let passage = |a: usize, b: usize, level: f64| {
+        let dir_in = (a > 0).then(|| (level - x[a - 1]).signum());
+        let dir_out = (b + 1 < n).then(|| (x[b + 1] - level).signum());
+        match (dir_in, dir_out) {
+            (Some(d), Some(o)) if d == o => {
+                let floor = (0.2f64).max(3.0 * log_interval_s);
+                t[b] - t[a] < floor.max(3.0 * pace(a, b, level, d))
+            }
+            _ => false,
+        }
+    };
     let mut i = 0;
     while i < n {
         let (mut lo, mut hi) = (x[i], x[i]);
@@ -462,25 +505,22 @@ fn find_sticks(
         }
         let end = j - 1;
         if end + 1 - i >= min_samples {
-            // A slow passage (the start or end of a slip, where the mass moves
-            // less than the tolerance for a few samples) goes in and out in
-            // the same direction; a stick that ends one motion and starts the
-            // next usually reverses. A pass-through plateau counts as a stick
-            // only if it lasts, which slow slipping cannot.
             let level = 0.5 * (lo + hi);
-            let dir_in = (i > 0).then(|| (level - x[i - 1]).signum());
-            let dir_out = (end + 1 < n).then(|| (x[end + 1] - level).signum());
-            let pass_through = matches!((dir_in, dir_out), (Some(a), Some(b)) if a == b);
-            let min_pass_s = (0.2f64).max(3.0 * log_interval_s);
-            // A noise spike splits a stick in two: rejoin pieces at one level.
+            // A noise spike splits a stick in two: rejoin pieces at one
+            // level, unless the second is a passage (the creep that leaves
+            // the stick).
             let rejoin = sticks
                 .last()
-                .filter(|s: &&Stick| s.end_index + 3 >= i && (s.x_m - level).abs() <= rest_tol)
+                .filter(|s: &&Stick| {
+                    s.end_index + 3 >= i
+                        && (s.x_m - level).abs() <= rest_tol
+                        && !passage(i, end, level)
+                })
                 .map(|s| s.start_index);
             if let Some(first) = rejoin {
                 sticks.pop();
                 sticks.push(make_stick(t, x, u, first, end, rest_tol, log_interval_s));
-            } else if !pass_through || t[end] - t[i] >= min_pass_s {
+            } else if !passage(i, end, level) {
                 sticks.push(make_stick(t, x, u, i, end, rest_tol, log_interval_s));
             }
             i = end + 1;
@@ -639,18 +679,48 @@ struct RestEdge {
     band_s: f64,
 }
 
+/// A least-squares line `y = c0 + c1 τ`, accumulated a sample at a time.
+#[derive(Default)]
+struct LineFit {
+    m: f64,
+    st: f64,
+    sy: f64,
+    stt: f64,
+    sty: f64,
+}
+
+impl LineFit {
+    fn push(&mut self, tau: f64, y: f64) {
+        self.m += 1.0;
+        self.st += tau;
+        self.sy += y;
+        self.stt += tau * tau;
+        self.sty += tau * y;
+    }
+
+    /// Slope and intercept; `None` unless the samples fix a rising line.
+    fn fit(&self) -> Option<(f64, f64)> {
+        let den = self.m * self.stt - self.st * self.st;
+        if self.m < 2.0 || den <= 0.0 {
+            return None;
+        }
+        let slope = (self.m * self.sty - self.st * self.sy) / den;
+        (slope > 0.0).then(|| (slope, (self.sy - slope * self.st) / self.m))
+    }
+}
+
 /// When the mass left the plateau at `level` that ends at sample `end`
 /// (`leaving`), or reached the one that starts at sample `i`.
 ///
 /// From rest under a nearly constant net force the departure is a parabola,
 /// `|x - level| = a (t - t0)^2 / 2`, so `sqrt|x - level|` is a line in t
-/// that crosses zero at t0; an arrival is the same run backwards. Fitting it
-/// to the nearest moving samples (clear of the noise, before the
+/// that crosses zero at t0; an arrival is the same run backwards. Fitting
+/// it to the nearest moving samples (clear of the noise, before the
 /// controller's response bends the motion) gives a time that does not move
 /// with the noise level or the logging rate, as the last sample inside the
 /// rest tolerance does. `None` when fewer than two samples qualify (slow
-/// logging) or the motion turns before it clears the noise: then the
-/// midpoint rule.
+/// logging), the motion turns before it clears the noise, or the line is
+/// not a departure from rest (a creep's): then the midpoint rule.
 fn rest_edge(
     t: &[f64],
     x: &[f64],
@@ -671,7 +741,8 @@ fn rest_edge(
     }
     let dir = (x[first] - level).signum();
     let (lo, hi) = (1.5 * tol, 6.0 * tol);
-    let (mut m, mut st, mut sy, mut stt, mut sty) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    let mut parabola = LineFit::default();
+    // The farthest the motion has got.
     let mut prev = f64::NEG_INFINITY;
     // Only a slip that runs on past `hi` is a departure from rest under a
     // steady force: a small one (the creeping tail of a converging
@@ -690,41 +761,39 @@ fn rest_edge(
             cleared = true;
             break;
         }
-        if d < prev {
+        // A turn, not the noise flipping a sample back by a quantum.
+        if d < prev - tol {
             break;
         }
-        prev = d;
+        prev = prev.max(d);
         if d >= lo {
             // Time away from the plateau, positive on both sides.
-            let (tk, y) = ((t[k] - t[anchor]).abs(), d.sqrt());
-            m += 1.0;
-            st += tk;
-            sy += y;
-            stt += tk * tk;
-            sty += tk * y;
+            let tau = (t[k] - t[anchor]).abs();
+            parabola.push(tau, d.sqrt());
         }
     }
-    if m < 2.0 || !cleared {
+    if !cleared {
         return None;
     }
-    let den = m * stt - st * st;
-    if den <= 0.0 {
+    let (slope, icpt) = parabola.fit()?;
+    let (back, band_s) = (icpt / slope, lo.sqrt() / slope);
+    // Until its last sample at rest the mass had moved less than `lo`,
+    // which takes it `band_s` from rest: a line that puts the edge further
+    // back (a creep's, bent the other way) is not this motion's parabola.
+    let gap = if leaving {
+        t[end + 1] - t[end]
+    } else {
+        t[i] - t[i - 1]
+    };
+    if back > 1.5 * band_s + gap {
         return None;
     }
-    let slope = (m * sty - st * sy) / den;
-    if slope <= 0.0 {
-        return None;
-    }
-    let back = (sy - slope * st) / m / slope;
     let at_s = if leaving {
         (t[end] - back).clamp(t[i], t[end + 1])
     } else {
         (t[i] + back).clamp(t[i - 1], t[end])
     };
-    Some(RestEdge {
-        at_s,
-        band_s: lo.sqrt() / slope,
-    })
+    Some(RestEdge { at_s, band_s })
 }
 
 /// Time at which x crosses `target` between samples `a` and `b`, by linear

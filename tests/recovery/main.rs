@@ -329,11 +329,14 @@ fn exponential_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
     assert_intervals_cover(&exponential(), &exponential_100_hz_fitted().0);
 }
 
+/// Coulomb friction cannot sustain a PID limit cycle (§4.3): its trace is
+/// the start-up transient from rest at x = 0.3 m, five sticks ever nearer
+/// the target, fitted from that known state.
 #[test]
-#[ignore = "not met: over seeds 11-18 the fit's Fs+/Fs- scatter from -2.9 % to +3.9 % (the breakaway readings of a start-up's five sticks differ by design, and their mean and spread blur the levels), and on this seed Fs- is 3.3 % off: see the fit issue note"]
 fn coulomb_from_the_start_up_at_100_hz() {
     let truth = FrictionModel::coulomb(1.744, -1.439, 4.0, 3.0, 0.0).unwrap();
     let rec = recover(truth, 100.0, false, StaticLevels::Fitted);
     assert_eq!(rec.0.family, Family::Coulomb);
     assert_estimates(&truth, &rec);
+    assert_intervals_cover(&truth, &rec.0);
 }

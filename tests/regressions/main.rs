@@ -145,3 +145,52 @@ fn a_turn_is_never_read_as_a_breakaway() {
         }
     }
 }
+
+/// The same start-up logged with sensor noise (5e-5 m), seed after seed:
+/// the analysis finds the simulator's sticks and no others. Noise once
+/// made two kinds of extra stick in the creeping tail: a plateau the mass
+/// creeps through (a quantum per tenth of a second) lasting past the fixed
+/// 0.2 s a pass-through was allowed, and the creep out of a stick cut off
+/// from it by a flicker. Either shifts every per-side mean the fit compares.
+#[test]
+fn noise_adds_no_stick_to_a_creeping_tail() {
+    let model = coulomb(1.744);
+    let truth = true_sticks(&model);
+    for seed in 11..=20 {
+        let log = rig_trace(
+            &model,
+            &Experiment::table_4_10(),
+            &LoggerOptions {
+                duration_s: 240.0,
+                log_hz: 100.0,
+                noise_m: 5e-5,
+                skip_s: 0.0,
+                seed,
+            },
+        )
+        .unwrap();
+        let a = analyze(&log, &as_the_fit_reads());
+        let read: Vec<(f64, f64)> = a
+            .sticks
+            .iter()
+            .filter(|s| s.breakaway_force_n.is_some())
+            .map(|s| (s.x_m, s.dwell_s))
+            .collect();
+        let want: Vec<f64> = truth
+            .iter()
+            .filter(|(_, d)| *d > 0.5)
+            .map(|(x, _)| *x)
+            .collect();
+        assert_eq!(
+            read.len(),
+            want.len(),
+            "seed {seed}: sticks read at {read:?}, true ones at {want:?}"
+        );
+        for ((x, _), w) in read.iter().zip(&want) {
+            assert!(
+                (x - w).abs() <= Q_M,
+                "seed {seed}: stick at {x} m, true one at {w} m"
+            );
+        }
+    }
+}
