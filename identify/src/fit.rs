@@ -534,6 +534,9 @@ struct Floors {
     x_m: f64,
     t_s: f64,
     f_n: f64,
+    /// The controller's period: the grain of the simulated motion.
+    period_s: f64,
+    log_interval_s: f64,
 }
 
 /// Length of the coarse stage's window (s).
@@ -600,13 +603,45 @@ fn features(a: &TraceAnalysis, split_s: f64, floors: &Floors) -> [Option<Feature
                 .iter()
                 .filter(|s| s.from_side == side && in_half(s.start_s))
                 .collect();
+            // A slip's shape: the times at which it crosses fixed fractions
+            // of its jump. Where the log times a departure well (the
+            // parabola fit, at a fast rate) they are read from the
+            // departure. Where it cannot (a slow log: the midpoint rule,
+            // uncertain by Δt/sqrt 12, and moved a sample by the noise)
+            // every such time would carry that error: then the others are
+            // read from the midpoint crossing, interpolated while the mass
+            // moves fast, and only that one from the departure.
+            let mid = SLIP_FRACTIONS.len() / 2;
+            let slow_log = floors.t_s > floors.period_s;
             for k in 0..SLIP_FRACTIONS.len() {
-                let v: Vec<f64> = slips
-                    .iter()
-                    .map(|s| s.fraction_times_s[k])
-                    .filter(|&v| v > 0.0)
-                    .collect();
-                out[g + 4 + k] = stat(&v, floors.t_s);
+                let from_mid = slow_log && k != mid;
+                let v: Vec<f64> = if from_mid {
+                    slips
+                        .iter()
+                        .filter(|s| s.fraction_times_s[k] != 0.0 && s.fraction_times_s[mid] != 0.0)
+                        .map(|s| s.fraction_times_s[k] - s.fraction_times_s[mid])
+                        .collect()
+                } else {
+                    slips
+                        .iter()
+                        .map(|s| s.fraction_times_s[k])
+                        .filter(|&v| v > 0.0)
+                        .collect()
+                };
+                let floor = if from_mid {
+                    // Linear interpolation between samples Δt apart misses
+                    // a crossing by up to (Δt²/8)·|ẍ/ẋ|; for a half-sine slip
+                    // of duration T at the outer fractions (10 %, 90 %)
+                    // |ẍ/ẋ| = (π/T)·cot(acos 0.8) = (4/3)·π/T.
+                    let mean_t =
+                        slips.iter().map(|s| s.duration_s).sum::<f64>() / slips.len().max(1) as f64;
+                    let dt = floors.log_interval_s;
+                    let interp = dt * dt / 8.0 * std::f64::consts::PI / mean_t.max(dt) * 4.0 / 3.0;
+                    floors.period_s.max(interp)
+                } else {
+                    floors.t_s
+                };
+                out[g + 4 + k] = stat(&v, floor);
             }
         }
     }
@@ -1037,6 +1072,8 @@ fn prepare<'a>(trace: &Trace, exp: &'a Experiment, options: &FitOptions) -> Resu
         // A time read between two samples is uncertain by the logging
         // interval, uniformly: its standard deviation is Δt/sqrt 12.
         t_s: (full.log_interval_s / 12f64.sqrt()).max(exp.controller.implementation.period_s()),
+        period_s: exp.controller.implementation.period_s(),
+        log_interval_s: full.log_interval_s,
         f_n: 2.0 * exp.quantization.force_n.max(1e-4)
             + 0.002
                 * measured_a
@@ -1140,6 +1177,8 @@ impl<'a> Objective<'a> {
                         1 => "stick x".to_string(),
                         2 => "dwell".to_string(),
                         3 => "breakaway force".to_string(),
+                        // From the departure, or at a slow log (but for
+                        // the midpoint itself) from the midpoint crossing.
                         k => format!("slip {:.0} % time", 100.0 * SLIP_FRACTIONS[k - 4]),
                     };
                     format!("{side} {half} {what}")

@@ -304,7 +304,6 @@ fn stiction_at_8_hz_with_pd_levels_curve_within_3_percent() {
 }
 
 #[test]
-#[ignore = "not met: at 8 Hz over seeds 11-18 F_o is within 5 % on both sides in 4 of 8 (here F_o+ is 5.8 % high, inside its interval); the cost prefers a higher kinetic level and a lower slope than the truth's in every seed: see the fit issue note"]
 fn stiction_at_8_hz_with_pd_levels_low_speed_level_within_5_percent() {
     assert_low_speed_level(&stiction(), &stiction_8_hz_pd().0);
 }
