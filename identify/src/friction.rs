@@ -420,6 +420,51 @@ impl FrictionModel {
         }
     }
 
+    /// A parameter by the name a fit reports it under: `fs_plus_n`,
+    /// `fs_minus_n`, or `slip_plus.` / `slip_minus.` followed by `f0_n`,
+    /// `df_n`, `v0_mps` or `b_nspm`.
+    pub fn parameter(&self, name: &str) -> Option<f64> {
+        match name {
+            "fs_plus_n" => return Some(self.fs_plus_n),
+            "fs_minus_n" => return Some(self.fs_minus_n),
+            _ => {}
+        }
+        let (side, field) = name.split_once('.')?;
+        let c = match side {
+            "slip_plus" => &self.slip_plus,
+            "slip_minus" => &self.slip_minus,
+            _ => return None,
+        };
+        match field {
+            "f0_n" => Some(c.f0_n),
+            "df_n" => Some(c.df_n),
+            "v0_mps" => Some(c.v0_mps),
+            "b_nspm" => Some(c.b_nspm),
+            _ => None,
+        }
+    }
+
+    /// The RMS difference between this model's slipping force and
+    /// `other`'s over the speeds from 0 to `v_max_mps` (in direction `d`'s
+    /// sense, 201 points), in N: how far apart two fits are where a trace
+    /// can tell them apart.
+    pub fn slipping_rms_difference_n(
+        &self,
+        other: &FrictionModel,
+        d: Direction,
+        v_max_mps: f64,
+    ) -> f64 {
+        const N: usize = 200;
+        let ms = (0..=N)
+            .map(|i| {
+                let v = d.sign() * (1e-6 + v_max_mps.abs() * i as f64 / N as f64);
+                (self.slipping_force(v) - other.slipping_force(v)).powi(2)
+            })
+            .sum::<f64>()
+            / (N + 1) as f64;
+        ms.sqrt()
+    }
+
     /// The same model with another artificial zero.
     pub fn with_alpha(&self, alpha_mps: f64) -> Result<Self> {
         Self::new(
@@ -555,5 +600,53 @@ mod tests {
         assert!(e.to_string().contains("b_nspm"), "{e}");
         let e = FrictionModel::coulomb(1.0, -1.0, 0.0, 0.0, -0.1).unwrap_err();
         assert!(e.to_string().contains("alpha_mps"), "{e}");
+    }
+
+    #[test]
+    fn parameters_by_their_reported_names() {
+        let m =
+            FrictionModel::exponential(1.7, -1.4, 0.3, -0.2, 0.02, -0.03, 4.0, 3.0, 0.0).unwrap();
+        let got: Vec<Option<f64>> = [
+            "fs_plus_n",
+            "fs_minus_n",
+            "slip_plus.df_n",
+            "slip_minus.v0_mps",
+            "slip_plus.b_nspm",
+            "slip_minus.f0_n",
+            "slip_sideways.b_nspm",
+            "slip_plus.mass",
+        ]
+        .iter()
+        .map(|n| m.parameter(n))
+        .collect();
+        assert_eq!(
+            got,
+            [
+                Some(1.7),
+                Some(-1.4),
+                Some(0.3),
+                Some(-0.03),
+                Some(4.0),
+                Some(m.slip_minus().f0_n),
+                None,
+                None
+            ]
+        );
+    }
+
+    #[test]
+    fn slipping_rms_difference_of_a_shifted_level_is_the_shift() {
+        let a = FrictionModel::stiction(1.7, -1.4, 1.4, -1.2, 4.0, 3.0, 0.0).unwrap();
+        let b = FrictionModel::stiction(1.7, -1.4, 1.45, -1.2, 4.0, 3.0, 0.0).unwrap();
+        assert_eq!(
+            a.slipping_rms_difference_n(&a, Direction::Positive, 0.1),
+            0.0
+        );
+        let d = a.slipping_rms_difference_n(&b, Direction::Positive, 0.1);
+        assert!((d - 0.05).abs() < 1e-12, "{d}");
+        assert_eq!(
+            a.slipping_rms_difference_n(&b, Direction::Negative, 0.1),
+            0.0
+        );
     }
 }

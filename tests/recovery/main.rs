@@ -42,18 +42,10 @@ fn speeds_reached(model: &FrictionModel, exp: &Experiment, skip_s: f64) -> (f64,
 /// RMS difference of the slipping force over [0, v_max] per direction, as a
 /// fraction of the static level.
 fn curve_rms_frac(a: &FrictionModel, b: &FrictionModel, vp: f64, vm: f64) -> (f64, f64) {
-    let rms = |d: Direction, vmax: f64| {
-        let n = 200;
-        let s: f64 = (0..=n)
-            .map(|i| {
-                let v = d.sign() * 1e-6 + vmax * i as f64 / n as f64;
-                (a.slipping_force(v) - b.slipping_force(v)).powi(2)
-            })
-            .sum::<f64>()
-            / (n + 1) as f64;
-        s.sqrt() / a.static_level_n(d).abs()
+    let frac = |d: Direction, vmax: f64| {
+        a.slipping_rms_difference_n(b, d, vmax) / a.static_level_n(d).abs()
     };
-    (rms(Direction::Positive, vp), rms(Direction::Negative, vm))
+    (frac(Direction::Positive, vp), frac(Direction::Negative, vm))
 }
 
 fn recover(
@@ -131,19 +123,9 @@ fn assert_curve(rp: f64, rm: f64) {
 /// as not identifiable.
 fn assert_intervals_cover(truth: &FrictionModel, rep: &identify::fit::FitReport) {
     for p in &rep.parameters {
-        let t = match p.name.as_str() {
-            "fs_plus_n" => truth.fs_plus_n(),
-            "fs_minus_n" => truth.fs_minus_n(),
-            "slip_plus.f0_n" => truth.slip_plus().f0_n,
-            "slip_minus.f0_n" => truth.slip_minus().f0_n,
-            "slip_plus.df_n" => truth.slip_plus().df_n,
-            "slip_minus.df_n" => truth.slip_minus().df_n,
-            "slip_plus.v0_mps" => truth.slip_plus().v0_mps,
-            "slip_minus.v0_mps" => truth.slip_minus().v0_mps,
-            "slip_plus.b_nspm" => truth.slip_plus().b_nspm,
-            "slip_minus.b_nspm" => truth.slip_minus().b_nspm,
-            other => panic!("unknown parameter {other}"),
-        };
+        let t = truth
+            .parameter(&p.name)
+            .unwrap_or_else(|| panic!("unknown parameter {}", p.name));
         assert!(
             !p.identifiable || (p.lower <= t && t <= p.upper),
             "{}: truth {t} outside [{}, {}] yet reported identifiable",

@@ -1,0 +1,135 @@
+//! Parameter recovery over many noise seeds: what `tests/recovery` asserts
+//! on one seed, measured on a range of them, with the fit's default options.
+//!
+//! `cargo run --release -p identify --example recovery_sweep -- FAMILY HZ LEVELS FIRST LAST`
+//! - FAMILY: `stiction`, `exponential` (on the cycle, from 30 s) or `coulomb`
+//!   (the start-up transient from rest at x = 0.3 m, from the known state);
+//! - HZ: the logging rate (100 or 8);
+//! - LEVELS: `fitted`, or `pd` for the static levels fixed at Table 3.1's;
+//! - FIRST, LAST: the logger's noise seeds.
+//!
+//! A line per seed: the family chosen, the errors of Fs and of F_o (the
+//! slipping force as the speed goes to zero), the RMS error of the slipping
+//! curve over the speeds reached (as a fraction of Fs), and the parameters
+//! whose reported interval misses the truth while they are called
+//! identifiable.
+use std::sync::atomic::AtomicBool;
+
+use identify::controller::Experiment;
+use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, FitProgress, StaticLevels};
+use identify::friction::{Direction, FrictionModel};
+use identify::simulate::{simulate, Record, SimOptions};
+use identify::synthetic::{rig_trace, LoggerOptions};
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let arg = |i: usize, default: &str| args.get(i).cloned().unwrap_or_else(|| default.into());
+    let family = arg(0, "stiction");
+    let log_hz: f64 = arg(1, "100").parse().expect("HZ is a number");
+    let pd = arg(2, "fitted") == "pd";
+    let first: u64 = arg(3, "11").parse().expect("FIRST is a whole number");
+    let last: u64 = arg(4, "18").parse().expect("LAST is a whole number");
+    let truth = match family.as_str() {
+        "stiction" => FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0),
+        "exponential" => {
+            FrictionModel::exponential(1.744, -1.439, 0.35, -0.3, 0.02, -0.03, 4.0, 3.0, 0.0)
+        }
+        "coulomb" => FrictionModel::coulomb(1.744, -1.439, 4.0, 3.0, 0.0),
+        other => panic!("FAMILY is stiction, exponential or coulomb, not {other}"),
+    }
+    .expect("valid model");
+    let exp = Experiment::table_4_10();
+    let start_up = family == "coulomb";
+    let skip_s = if start_up { 0.0 } else { 30.0 };
+    let exp_fit = if start_up {
+        exp
+    } else {
+        exp.with_initial_state(None).expect("valid experiment")
+    };
+    // The largest slip speeds the true motion reaches, per direction.
+    let motion = simulate(
+        &truth,
+        &exp,
+        &SimOptions::new(skip_s + 240.0, Record::EveryPeriod).expect("valid options"),
+    );
+    let (mut vp, mut vm) = (0.0f64, 0.0f64);
+    for (t, v) in motion.t_s.iter().zip(&motion.v_mps) {
+        if *t >= skip_s {
+            vp = vp.max(*v);
+            vm = vm.min(*v);
+        }
+    }
+    for seed in first..=last {
+        let trace = rig_trace(
+            &truth,
+            &exp,
+            &LoggerOptions {
+                duration_s: 240.0,
+                log_hz,
+                noise_m: 5e-5,
+                skip_s,
+                seed,
+            },
+        )
+        .expect("valid logger options");
+        let options = FitOptions {
+            family: FamilyChoice::Auto,
+            static_levels: if pd {
+                StaticLevels::Fixed {
+                    fs_plus_n: 1.744,
+                    fs_minus_n: -1.439,
+                }
+            } else {
+                StaticLevels::Fitted
+            },
+            seed: 3,
+            ..FitOptions::default()
+        };
+        let cancel = AtomicBool::new(false);
+        let quiet = |_: &FitProgress| {};
+        let control = FitControl {
+            cancel: &cancel,
+            progress: &quiet,
+        };
+        let rep = match fit(&trace, &exp_fit, &options, &control) {
+            Ok(r) => r,
+            Err(e) => {
+                println!("seed {seed}: fit failed: {e}");
+                continue;
+            }
+        };
+        let m = &rep.model;
+        let pct = |a: f64, b: f64| 100.0 * (a / b - 1.0);
+        let f_o = |d: Direction| {
+            let v = d.sign() * 1e-9;
+            pct(m.slipping_force(v), truth.slipping_force(v))
+        };
+        let curve = |d: Direction, vmax: f64| {
+            100.0 * truth.slipping_rms_difference_n(m, d, vmax) / truth.static_level_n(d).abs()
+        };
+        let misses: Vec<String> = rep
+            .parameters
+            .iter()
+            .filter(|p| {
+                let t = truth.parameter(&p.name).unwrap_or(f64::NAN);
+                p.identifiable && !(p.lower <= t && t <= p.upper)
+            })
+            .map(|p| format!("{} [{:.3}, {:.3}]", p.name, p.lower, p.upper))
+            .collect();
+        println!(
+            "seed {seed}: {} Fs {:+.2} % / {:+.2} %, F_o {:+.2} % / {:+.2} %, curve {:.2} % / {:.2} %, intervals missing the truth: {}",
+            rep.family.name(),
+            pct(m.fs_plus_n(), truth.fs_plus_n()),
+            pct(m.fs_minus_n(), truth.fs_minus_n()),
+            f_o(Direction::Positive),
+            f_o(Direction::Negative),
+            curve(Direction::Positive, vp),
+            curve(Direction::Negative, vm),
+            if misses.is_empty() {
+                "none".to_string()
+            } else {
+                misses.join(", ")
+            }
+        );
+    }
+}
