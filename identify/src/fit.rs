@@ -613,6 +613,16 @@ fn features(a: &TraceAnalysis, split_s: f64, floors: &Floors) -> [Option<Feature
             // moves fast, and only that one from the departure.
             let mid = SLIP_FRACTIONS.len() / 2;
             let slow_log = floors.t_s > floors.period_s;
+            // Linear interpolation between samples Δt apart misses a
+            // crossing by up to (Δt²/8)·|ẍ/ẋ|; for a half-sine slip of
+            // duration T at the outer fractions (10 %, 90 %)
+            // |ẍ/ẋ| = (π/T)·cot(acos 0.8) = (4/3)·π/T.
+            let interpolation_s = {
+                let mean_t =
+                    slips.iter().map(|s| s.duration_s).sum::<f64>() / slips.len().max(1) as f64;
+                let dt = floors.log_interval_s;
+                dt * dt / 8.0 * std::f64::consts::PI / mean_t.max(dt) * 4.0 / 3.0
+            };
             for k in 0..SLIP_FRACTIONS.len() {
                 let from_mid = slow_log && k != mid;
                 let v: Vec<f64> = if from_mid {
@@ -629,15 +639,7 @@ fn features(a: &TraceAnalysis, split_s: f64, floors: &Floors) -> [Option<Feature
                         .collect()
                 };
                 let floor = if from_mid {
-                    // Linear interpolation between samples Δt apart misses
-                    // a crossing by up to (Δt²/8)·|ẍ/ẋ|; for a half-sine slip
-                    // of duration T at the outer fractions (10 %, 90 %)
-                    // |ẍ/ẋ| = (π/T)·cot(acos 0.8) = (4/3)·π/T.
-                    let mean_t =
-                        slips.iter().map(|s| s.duration_s).sum::<f64>() / slips.len().max(1) as f64;
-                    let dt = floors.log_interval_s;
-                    let interp = dt * dt / 8.0 * std::f64::consts::PI / mean_t.max(dt) * 4.0 / 3.0;
-                    floors.period_s.max(interp)
+                    floors.period_s.max(interpolation_s)
                 } else {
                     floors.t_s
                 };

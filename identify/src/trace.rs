@@ -140,6 +140,9 @@ pub struct Slip {
     /// force over the slip: for a linear curve exactly `F_o + b·jump/T`.
     pub mean_force_n: f64,
     pub jump_m: f64,
+    /// From the breakaway, per fraction of [`SLIP_FRACTIONS`]; 0 where it
+    /// is not read (a slip too small to have a shape, or a fraction never
+    /// crossed).
     pub fraction_times_s: [f64; SLIP_FRACTIONS.len()],
 }
 
@@ -506,21 +509,20 @@ fn find_sticks(
         let end = j - 1;
         if end + 1 - i >= min_samples {
             let level = 0.5 * (lo + hi);
+            let is_passage = passage(i, end, level);
             // A noise spike splits a stick in two: rejoin pieces at one
             // level, unless the second is a passage (the creep that leaves
             // the stick).
             let rejoin = sticks
                 .last()
                 .filter(|s: &&Stick| {
-                    s.end_index + 3 >= i
-                        && (s.x_m - level).abs() <= rest_tol
-                        && !passage(i, end, level)
+                    s.end_index + 3 >= i && (s.x_m - level).abs() <= rest_tol && !is_passage
                 })
                 .map(|s| s.start_index);
             if let Some(first) = rejoin {
                 sticks.pop();
                 sticks.push(make_stick(t, x, u, first, end, rest_tol, log_interval_s));
-            } else if !passage(i, end, level) {
+            } else if !is_passage {
                 sticks.push(make_stick(t, x, u, i, end, rest_tol, log_interval_s));
             }
             i = end + 1;
