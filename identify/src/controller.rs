@@ -131,48 +131,48 @@ pub(crate) fn quantize_output(res: f64, value: f64, rounding: Rounding) -> f64 {
     }
 }
 
-/// Below this magnitude every f64 converts to i64 and back exactly through
-/// its integer part.
-const INT_EXACT: f64 = 4.0e15;
+/// `x` truncated towards zero, through i64, where that is exact: below
+/// 4e15 every f64 converts to i64 and back exactly through its integer
+/// part (`None` above it, and for NaN).
+#[inline]
+fn trunc_exact(x: f64) -> Option<f64> {
+    (x.abs() < 4.0e15).then_some(x as i64 as f64)
+}
 
 /// `f64::floor`, without the libm call that baseline x86-64 (no SSE4.1)
 /// makes for it: quantizing is in every controller period.
 #[inline]
 fn floor(x: f64) -> f64 {
-    if x.abs() < INT_EXACT {
-        let t = x as i64 as f64;
-        if t > x {
-            t - 1.0
-        } else if t == 0.0 {
-            // Keep the sign of a zero, as `floor` does.
-            0.0f64.copysign(x)
-        } else {
-            t
-        }
+    let Some(t) = trunc_exact(x) else {
+        return x.floor();
+    };
+    if t > x {
+        t - 1.0
+    } else if t == 0.0 {
+        // Keep the sign of a zero, as `floor` does.
+        0.0f64.copysign(x)
     } else {
-        x.floor()
+        t
     }
 }
 
 /// `f64::round` (half away from zero), likewise.
 #[inline]
 fn round_half_away(x: f64) -> f64 {
-    if x.abs() < INT_EXACT {
-        let t = x as i64 as f64;
-        // x - t is exact: |x - t| < 1 and both have x's sign.
-        let f = x - t;
-        if f >= 0.5 {
-            t + 1.0
-        } else if f <= -0.5 {
-            t - 1.0
-        } else if t == 0.0 {
-            // Keep the sign of the zero, as `round` does.
-            0.0f64.copysign(x)
-        } else {
-            t
-        }
+    let Some(t) = trunc_exact(x) else {
+        return x.round();
+    };
+    // x - t is exact: |x - t| < 1 and both have x's sign.
+    let f = x - t;
+    if f >= 0.5 {
+        t + 1.0
+    } else if f <= -0.5 {
+        t - 1.0
+    } else if t == 0.0 {
+        // Keep the sign of the zero, as `round` does.
+        0.0f64.copysign(x)
     } else {
-        x.round()
+        t
     }
 }
 

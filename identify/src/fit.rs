@@ -532,11 +532,19 @@ struct Floors {
     /// The position quantum the controller reads with.
     quantum_m: f64,
     x_m: f64,
-    t_s: f64,
     f_n: f64,
     /// The controller's period: the grain of the simulated motion.
     period_s: f64,
     log_interval_s: f64,
+}
+
+impl Floors {
+    /// Of a time read between two samples: uncertain by the logging
+    /// interval, uniformly (Δt/sqrt 12), and never below a controller
+    /// period, the grain of the simulated motion.
+    fn t_s(&self) -> f64 {
+        (self.log_interval_s / 12f64.sqrt()).max(self.period_s)
+    }
 }
 
 /// Length of the coarse stage's window (s).
@@ -591,9 +599,9 @@ fn features(a: &TraceAnalysis, split_s: f64, floors: &Floors) -> [Option<Feature
                 (Some(x), false) if x.value.abs() > floors.quantum_m => {
                     let mean = dw.iter().sum::<f64>() / dw.len() as f64;
                     let quant = mean * floors.quantum_m / (x.value.abs() * 12f64.sqrt());
-                    floors.t_s.hypot(quant)
+                    floors.t_s().hypot(quant)
                 }
-                _ => floors.t_s,
+                _ => floors.t_s(),
             };
             out[g + 2] = stat(&dw, dwell_floor);
             let fb: Vec<f64> = sticks.iter().filter_map(|s| s.breakaway_force_n).collect();
@@ -612,7 +620,7 @@ fn features(a: &TraceAnalysis, split_s: f64, floors: &Floors) -> [Option<Feature
             // read from the midpoint crossing, interpolated while the mass
             // moves fast, and only that one from the departure.
             let mid = SLIP_FRACTIONS.len() / 2;
-            let slow_log = floors.t_s > floors.period_s;
+            let slow_log = floors.t_s() > floors.period_s;
             // Linear interpolation between samples Δt apart misses a
             // crossing by up to (Δt²/8)·|ẍ/ẋ|; for a half-sine slip of
             // duration T at the outer fractions (10 %, 90 %)
@@ -641,7 +649,7 @@ fn features(a: &TraceAnalysis, split_s: f64, floors: &Floors) -> [Option<Feature
                 let floor = if from_mid {
                     floors.period_s.max(interpolation_s)
                 } else {
-                    floors.t_s
+                    floors.t_s()
                 };
                 out[g + 4 + k] = stat(&v, floor);
             }
@@ -1071,9 +1079,6 @@ fn prepare<'a>(trace: &Trace, exp: &'a Experiment, options: &FitOptions) -> Resu
         // quantum or two and times by a controller period from one run to
         // the next: below that a misfit means nothing.
         x_m: (2.0 * q).max(full.noise_m).max(1e-6),
-        // A time read between two samples is uncertain by the logging
-        // interval, uniformly: its standard deviation is Δt/sqrt 12.
-        t_s: (full.log_interval_s / 12f64.sqrt()).max(exp.controller.implementation.period_s()),
         period_s: exp.controller.implementation.period_s(),
         log_interval_s: full.log_interval_s,
         f_n: 2.0 * exp.quantization.force_n.max(1e-4)
@@ -2030,11 +2035,7 @@ fn candidate(
             .then(|| "the trace does not pin this parameter down (flat cost along it)".to_string());
         if let Kind::V0(d) = p.kind {
             // v0 shapes a drop that barely exists.
-            let curve = match d {
-                Direction::Positive => model.slip_plus(),
-                Direction::Negative => model.slip_minus(),
-            };
-            let drop = (curve.df_n / model.static_level_n(d)).abs();
+            let drop = (model.slip(d).df_n / model.static_level_n(d)).abs();
             if drop < 0.02 {
                 identifiable = false;
                 note = Some(format!(

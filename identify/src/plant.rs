@@ -200,13 +200,13 @@ impl Plant {
         PlantState { x_m, v_mps, mode }
     }
 
-    /// Friction force (eq. 2.1) in state `s` under applied force `u_n`.
-    #[inline]
     /// `(Fs-, Fs+)`: the band of applied forces that holds the mass.
     pub fn static_levels_n(&self) -> (f64, f64) {
         (self.fs_minus, self.fs_plus)
     }
 
+    /// Friction force (eq. 2.1) in state `s` under applied force `u_n`.
+    #[inline]
     pub fn friction_n(&self, s: &PlantState, u_n: f64) -> f64 {
         match s.mode {
             Mode::Band => u_n.clamp(self.fs_minus, self.fs_plus),

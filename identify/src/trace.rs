@@ -597,24 +597,12 @@ fn make_stick(
         // the departure and read it there.
         let last = (i..=end).rev().find(|&k| t[k] < end_s).unwrap_or(end);
         let k0 = last.saturating_sub(40).max(i + 1).min(last);
-        if last > k0 {
-            let (mut st, mut su, mut stt, mut stu) = (0.0, 0.0, 0.0, 0.0);
-            let m = (last - k0 + 1) as f64;
-            for k in k0..=last {
-                let tk = t[k] - t[last];
-                st += tk;
-                su += u[k];
-                stt += tk * tk;
-                stu += tk * u[k];
-            }
-            let den = m * stt - st * st;
-            if den > 0.0 {
-                let slope = (m * stu - st * su) / den;
-                let icpt = (su - slope * st) / m;
-                return icpt + slope * (end_s - t[last]);
-            }
+        let mut ramp = LineFit::default();
+        for k in k0..=last {
+            ramp.push(t[k] - t[last], u[k]);
         }
-        u[last]
+        ramp.fit()
+            .map_or(u[last], |(slope, icpt)| icpt + slope * (end_s - t[last]))
     });
     Stick {
         start_index: i,
@@ -700,14 +688,14 @@ impl LineFit {
         self.sty += tau * y;
     }
 
-    /// Slope and intercept; `None` unless the samples fix a rising line.
+    /// Slope and intercept; `None` unless the samples fix a line.
     fn fit(&self) -> Option<(f64, f64)> {
         let den = self.m * self.stt - self.st * self.st;
         if self.m < 2.0 || den <= 0.0 {
             return None;
         }
         let slope = (self.m * self.sty - self.st * self.sy) / den;
-        (slope > 0.0).then(|| (slope, (self.sy - slope * self.st) / self.m))
+        Some((slope, (self.sy - slope * self.st) / self.m))
     }
 }
 
@@ -777,7 +765,7 @@ fn rest_edge(
     if !cleared {
         return None;
     }
-    let (slope, icpt) = parabola.fit()?;
+    let (slope, icpt) = parabola.fit().filter(|&(slope, _)| slope > 0.0)?;
     let (back, band_s) = (icpt / slope, lo.sqrt() / slope);
     // Until its last sample at rest the mass had moved less than `lo`,
     // which takes it `band_s` from rest: a line that puts the edge further

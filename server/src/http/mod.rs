@@ -38,6 +38,17 @@ pub struct Stored {
     pub location: Option<String>,
 }
 
+impl Stored {
+    /// `201 Created` with `view` as the body and the new resource's path.
+    pub fn created(view: impl serde::Serialize, location: String) -> Self {
+        Stored {
+            status: StatusCode::CREATED,
+            body: serde_json::to_value(view).unwrap_or_default(),
+            location: Some(location),
+        }
+    }
+}
+
 impl IntoResponse for Stored {
     fn into_response(self) -> Response {
         let is_problem = self.status.is_client_error() || self.status.is_server_error();

@@ -1,7 +1,7 @@
 //! `POST /v1/rigs`, `GET /v1/rigs`, `GET /v1/rigs/{id}`.
 
 use axum::extract::{Path, State};
-use axum::http::{HeaderMap, StatusCode};
+use axum::http::HeaderMap;
 use axum::response::Response;
 use axum::routing::get;
 use axum::{Json, Router};
@@ -140,11 +140,10 @@ pub async fn create_rig(
                 created_at_ms: now_ms(),
             };
             st.store.insert_rig(&rig).await?;
-            Ok(Stored {
-                status: StatusCode::CREATED,
-                body: serde_json::to_value(rig_view(&rig)).unwrap_or_default(),
-                location: Some(format!("/v1/rigs/{}", rig.id)),
-            })
+            Ok(Stored::created(
+                rig_view(&rig),
+                format!("/v1/rigs/{}", rig.id),
+            ))
         },
     )
     .await

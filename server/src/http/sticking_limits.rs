@@ -4,7 +4,7 @@
 
 use axum::body::Bytes;
 use axum::extract::{Path, State};
-use axum::http::{HeaderMap, StatusCode};
+use axum::http::HeaderMap;
 use axum::response::Response;
 use axum::Router;
 use serde::Serialize;
@@ -127,11 +127,10 @@ pub async fn upload(
                 estimate,
                 created_at: rfc3339(created_at_ms),
             };
-            Ok(Stored {
-                status: StatusCode::CREATED,
-                body: serde_json::to_value(view).unwrap_or_default(),
-                location: Some(format!("/v1/rigs/{}/sticking-limits/{id}", rig.id)),
-            })
+            Ok(Stored::created(
+                view,
+                format!("/v1/rigs/{}/sticking-limits/{id}", rig.id),
+            ))
         },
     )
     .await

@@ -14,7 +14,7 @@
 
 use axum::body::Bytes;
 use axum::extract::{Path, State};
-use axum::http::{HeaderMap, StatusCode};
+use axum::http::HeaderMap;
 use axum::response::Response;
 use axum::Router;
 use serde::Serialize;
@@ -234,11 +234,10 @@ pub async fn upload(
                 analysis,
                 created_at: rfc3339(created_at_ms),
             };
-            Ok(Stored {
-                status: StatusCode::CREATED,
-                body: serde_json::to_value(view).unwrap_or_default(),
-                location: Some(format!("/v1/rigs/{}/traces/{id}", rig.id)),
-            })
+            Ok(Stored::created(
+                view,
+                format!("/v1/rigs/{}/traces/{id}", rig.id),
+            ))
         },
     )
     .await

@@ -21,10 +21,12 @@ const CLAIM_SQL: &str = "UPDATE fits SET status = 'running', lease_owner = $1, l
 /// An upload and its result in one statement, so one round trip and one
 /// transaction: both rows are stored or neither. The result row's foreign
 /// key is checked at the end of the statement, when the raw row exists.
-const UPLOAD_WITH_RESULT_SQL: &str = "WITH d AS (\
-     INSERT INTO datasets (id, lab_id, rig_id, kind, content_type, raw_body, metadata_raw, experiment, created_at_ms) \
-     VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9) RETURNING id) \
-     INSERT INTO dataset_results (dataset_id, derived, error) SELECT id, $10, $11 FROM d";
+const UPLOAD_WITH_RESULT_SQL: &str = concat!(
+    "WITH d AS (",
+    super::sql::insert_dataset_sql!(),
+    " RETURNING id) \
+     INSERT INTO dataset_results (dataset_id, derived, error) SELECT id, $10, $11 FROM d"
+);
 
 impl PgStore {
     pub fn migrator() -> &'static sqlx::migrate::Migrator {

@@ -3,6 +3,18 @@
 //! for each backend's pool type. The only per-backend pieces are the claim
 //! statement and the statement that stores an upload with its result.
 
+/// The insert of a `NewDataset`, its nine columns as `$1`..`$9` in the
+/// order [`bind_new_dataset!`] binds them: the plain insert and both
+/// backends' upload-with-result statements are built on it.
+macro_rules! insert_dataset_sql {
+    () => {
+        "INSERT INTO datasets (id, lab_id, rig_id, kind, content_type, raw_body, metadata_raw, experiment, created_at_ms) \
+         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9)"
+    };
+}
+
+pub(crate) use insert_dataset_sql;
+
 /// Binds a `NewDataset`'s nine columns to `$1`..`$9`, in table order.
 macro_rules! bind_new_dataset {
     ($q:expr, $d:expr) => {
@@ -98,10 +110,7 @@ macro_rules! impl_store {
             }
 
             async fn insert_dataset(&self, d: &$crate::store::NewDataset) -> $crate::store::StoreResult<()> {
-                let q = sqlx::query(
-                    "INSERT INTO datasets (id, lab_id, rig_id, kind, content_type, raw_body, metadata_raw, experiment, created_at_ms) \
-                     VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9)",
-                );
+                let q = sqlx::query($crate::store::sql::insert_dataset_sql!());
                 $crate::store::sql::bind_new_dataset!(q, d)
                     .execute(&self.write)
                     .await?;

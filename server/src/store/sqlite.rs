@@ -30,9 +30,10 @@ const CLAIM_SQL: &str = "UPDATE fits SET status = 'running', lease_owner = $1, l
 /// stops at the first error; each commits on its own, so the raw row is
 /// committed before its result, as when they are stored apart. `$N` binds
 /// the same argument in both statements.
-const UPLOAD_WITH_RESULT_SQL: &str = "INSERT INTO datasets (id, lab_id, rig_id, kind, content_type, raw_body, metadata_raw, experiment, created_at_ms) \
-     VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9); \
-     INSERT INTO dataset_results (dataset_id, derived, error) VALUES ($1, $10, $11)";
+const UPLOAD_WITH_RESULT_SQL: &str = concat!(
+    super::sql::insert_dataset_sql!(),
+    "; INSERT INTO dataset_results (dataset_id, derived, error) VALUES ($1, $10, $11)"
+);
 
 impl SqliteStore {
     pub fn migrator() -> &'static sqlx::migrate::Migrator {
