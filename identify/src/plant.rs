@@ -201,12 +201,15 @@ impl Plant {
     }
 
     /// `(Fs-, Fs+)`: the band of applied forces that holds the mass.
+    #[inline]
     pub fn static_levels_n(&self) -> (f64, f64) {
         (self.fs_minus, self.fs_plus)
     }
 
     /// Friction force (eq. 2.1) in state `s` under applied force `u_n`.
-    #[inline]
+    // Not `#[inline]`: forced into the simulator's step, it costs the
+    // skipped-stick loop 15-18 % of its throughput (`cargo bench -p
+    // identify --bench simulator`).
     pub fn friction_n(&self, s: &PlantState, u_n: f64) -> f64 {
         match s.mode {
             Mode::Band => u_n.clamp(self.fs_minus, self.fs_plus),
