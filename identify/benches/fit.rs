@@ -30,7 +30,7 @@ fn benches(c: &mut Criterion) {
     let exp = rig(false);
     // One cost evaluation: simulate the window from the first measured
     // plateau, log it like the trace, analyze it, compare the features.
-    let objective = Objective::new(&trace, &exp, 0.0).unwrap();
+    let objective = Objective::new(&trace, &exp).unwrap();
     c.bench_function("cost_evaluation_240s_100hz", |b| {
         b.iter(|| black_box(objective.chi2(black_box(&truth))))
     });

@@ -39,16 +39,25 @@ pub enum Family {
     Stiction,
     /// eq. 2.14: `F_o = Fs`, a continuous drop `dF` over the velocity scale `v_o`.
     Exponential,
+    /// eq. 4.9 with every parameter free: a jump at breakaway (`|F_o| <= |Fs|`)
+    /// followed by a Stribeck-like fall `dF` over `v_o`.
+    General,
 }
 
 impl Family {
-    pub const ALL: [Family; 3] = [Family::Coulomb, Family::Stiction, Family::Exponential];
+    pub const ALL: [Family; 4] = [
+        Family::Coulomb,
+        Family::Stiction,
+        Family::Exponential,
+        Family::General,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
             Family::Coulomb => "coulomb",
             Family::Stiction => "stiction",
             Family::Exponential => "exponential",
+            Family::General => "general",
         }
     }
 
@@ -58,9 +67,10 @@ impl Family {
             "coulomb" => Ok(Family::Coulomb),
             "stiction" => Ok(Family::Stiction),
             "exponential" => Ok(Family::Exponential),
+            "general" => Ok(Family::General),
             other => Err(Error::param(
                 "family",
-                "one of coulomb, stiction, exponential",
+                "one of coulomb, stiction, exponential, general",
                 other,
             )),
         }
@@ -69,7 +79,7 @@ impl Family {
     /// Whether the family's motion between events has a closed form
     /// (piecewise-linear slipping force).
     pub fn is_linear(self) -> bool {
-        !matches!(self, Family::Exponential)
+        !matches!(self, Family::Exponential | Family::General)
     }
 }
 
@@ -283,6 +293,8 @@ impl FrictionModel {
                         ));
                     }
                 }
+                // Every parameter free: only |f0| <= |Fs| (checked above).
+                Family::General => {}
                 Family::Exponential => {
                     if !at_fs {
                         return Err(Error::param(
@@ -386,6 +398,34 @@ impl FrictionModel {
                 v0_minus_mps,
                 b_minus,
             )?,
+        )
+    }
+
+    /// General eq. 4.9 (every parameter free): slipping levels at
+    /// breakaway `f0`, drops `df`, velocity constants `v0` (all signed per
+    /// direction) and viscous slopes.
+    #[allow(clippy::too_many_arguments)]
+    pub fn general(
+        fs_plus_n: f64,
+        fs_minus_n: f64,
+        f0_plus_n: f64,
+        f0_minus_n: f64,
+        df_plus_n: f64,
+        df_minus_n: f64,
+        v0_plus_mps: f64,
+        v0_minus_mps: f64,
+        b_plus: f64,
+        b_minus: f64,
+        alpha_mps: f64,
+    ) -> Result<Self> {
+        check_static(fs_plus_n, fs_minus_n, alpha_mps)?;
+        Self::new(
+            Family::General,
+            fs_plus_n,
+            fs_minus_n,
+            alpha_mps,
+            SlipCurve::new(Direction::Positive, f0_plus_n, df_plus_n, v0_plus_mps, b_plus)?,
+            SlipCurve::new(Direction::Negative, f0_minus_n, df_minus_n, v0_minus_mps, b_minus)?,
         )
     }
 

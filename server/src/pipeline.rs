@@ -315,7 +315,7 @@ pub fn identification_to_json(id: &Identification, seed: u64) -> Value {
         "uncertainty": params_json(&r.parameters),
         "goodness": {
             "chi2": r.goodness.chi2, "dof": r.goodness.dof, "reduced_chi2": r.goodness.reduced_chi2,
-            "rms_stick_position_m": r.goodness.rms_stick_position_m, "rms_dwell_s": r.goodness.rms_dwell_s,
+            "rms_stick_position_m": r.goodness.rms_stick_position_m, "rms_path_m": r.goodness.rms_path_m,
             "rms_breakaway_n": r.goodness.rms_breakaway_n,
         },
         "static_levels": match r.static_levels {

@@ -27,6 +27,9 @@ pub enum Command {
     Simulate(offline::SimulateArgs),
     /// Iteration map, fixed point and slope of the PID limit cycle (§4.3).
     LimitCycle(offline::LimitCycleArgs),
+    /// The fit's cost of a given model on a trace: chi-square, degrees of
+    /// freedom, and what the misfit consists of (per slip and reading).
+    Evaluate(offline::EvaluateArgs),
 }
 
 /// Runs one offline subcommand, writing its result to stdout and any error
@@ -40,6 +43,7 @@ pub fn run(cmd: Command) -> ExitCode {
         Command::Fit(args) => offline::run_fit(args, &mut out),
         Command::Simulate(args) => offline::run_simulate(args, &mut out),
         Command::LimitCycle(args) => offline::run_limit_cycle(args, &mut out),
+        Command::Evaluate(args) => offline::run_evaluate(args, &mut out),
     };
     let _ = out.flush();
     match result {

@@ -352,3 +352,72 @@ pub fn run_limit_cycle(args: &LimitCycleArgs, out: &mut dyn Write) -> anyhow::Re
     }
     Ok(())
 }
+
+/// Arguments of `evaluate`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct EvaluateArgs {
+    /// Trace CSV: header t,x,u (s, m, N), any column order.
+    #[arg(long)]
+    pub trace: PathBuf,
+    /// Experiment metadata JSON the trace was taken with.
+    #[arg(long)]
+    pub meta: PathBuf,
+    /// Friction model JSON to evaluate (the `model` document of a fit).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Print exactly one JSON document.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write the simulated slips laid over the log to this CSV
+    /// (shot, t, x_measured, x_simulated; s, m, m).
+    #[arg(long)]
+    pub overlay: Option<PathBuf>,
+}
+
+pub fn run_evaluate(args: &EvaluateArgs, out: &mut dyn Write) -> anyhow::Result<()> {
+    let trace = load_trace(&args.trace)?;
+    let exp = load_experiment(&args.meta)?;
+    let text = super::read_file(&args.model)?;
+    let model =
+        wire::parse_model_json(&text).map_err(|e| anyhow!("{}: {e}", args.model.display()))?;
+    let e = identify::fit::evaluate(&trace, &exp, &model)
+        .map_err(|e| anyhow!("{}: {e}", args.trace.display()))?;
+    if let Some(path) = &args.overlay {
+        let obj = identify::fit::Objective::new(&trace, &exp)
+            .map_err(|e| anyhow!("{}: {e}", args.trace.display()))?;
+        let mut w = csv::Writer::from_path(path)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        w.write_record(["shot", "t", "x_measured", "x_simulated"])?;
+        for (k, shot) in obj.overlay(&model).iter().enumerate() {
+            for &(t, xm, xs) in shot {
+                w.serialize((k, t, xm, xs))?;
+            }
+        }
+        w.flush()?;
+    }
+    let doc = wire::evaluation::EvaluationDto::from(&e);
+    if args.json {
+        serde_json::to_writer_pretty(&mut *out, &doc)?;
+        writeln!(out)?;
+        return Ok(());
+    }
+    writeln!(
+        out,
+        "chi2 {:.2} over {} residuals (reduced {:.3}); position error {:.2e} m per sample",
+        doc.chi2, doc.dof, doc.reduced_chi2, doc.sigma_x_m
+    )?;
+    let mut worst: Vec<&wire::evaluation::ResidualGroupDto> = doc.groups.iter().collect();
+    worst.sort_by(|a, b| b.chi2.total_cmp(&a.chi2));
+    writeln!(out, "largest parts of the misfit:")?;
+    for g in worst.iter().take(12) {
+        write!(out, "  {:<48} chi2 {:9.2} over {:4}, rms {:.3e}", g.label, g.chi2, g.count, g.rms)?;
+        if let Some(r) = g.rest_error_m {
+            write!(out, ", rest {r:+.2e} m")?;
+        }
+        if let Some(s) = g.breakaway_shift_s {
+            write!(out, ", breakaway {s:+.3} s")?;
+        }
+        writeln!(out)?;
+    }
+    Ok(())
+}

@@ -7,6 +7,7 @@
 //! [`WireError`] displays as one sentence that names where the problem is
 //! and what was expected, so the CLI and the API can pass it on as is.
 
+pub mod evaluation;
 pub mod experiment;
 pub mod model;
 pub mod static_friction;

@@ -1,0 +1,331 @@
+//! One evaluation of the cost: every shot simulated from its measured start,
+//! aligned in time, and compared with the log sample by sample; plus the
+//! breakaway readings against the static levels.
+//!
+//! A shot's breakaway instant is known to the log only to a sample (and the
+//! controller's noise moves it further), so each simulated slip is slid
+//! along the time axis to where it fits best (a few Gauss-Newton steps on
+//! one variable, with its closed-form derivative, the simulated velocity).
+//! What is left is the slip's shape and its rest position: what the
+//! slipping force decides.
+
+use crate::controller::{quantize_nearest, quantize_output, Experiment, Rounding};
+use crate::friction::{Direction, FrictionModel};
+use crate::simulate::Simulator;
+
+use super::shots::{ix, Measured, Shot, ShotStart};
+
+/// A residual is capped here (in standard errors) so that a wild model's
+/// cost stays finite: argmin's Nelder-Mead unwraps its costs.
+pub(crate) const MAX_RESIDUAL: f64 = 1e3;
+
+/// Which shots a cost sums.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Shots {
+    All,
+    /// Only the slips breaking away towards one direction (and a start-up),
+    /// whose cost the other direction's slipping curve barely touches.
+    Breaking(Direction),
+}
+
+/// The simulated path of one shot, sampled at the controller's periods from
+/// the shot's start.
+pub(crate) struct Path {
+    period: f64,
+    x: Vec<f64>,
+    v: Vec<f64>,
+}
+
+impl Path {
+    /// Position and velocity at time `s` after the start: cubic Hermite
+    /// between periods (exact for the constant acceleration of a held force
+    /// on a linear curve without viscosity, and within micrometres with it).
+    #[inline]
+    pub(crate) fn at(&self, s: f64) -> (f64, f64) {
+        if s <= 0.0 {
+            return (self.x[0], 0.0);
+        }
+        let f = s / self.period;
+        let k = f as usize;
+        if k + 1 >= self.x.len() {
+            let last = self.x.len() - 1;
+            return (self.x[last], self.v[last]);
+        }
+        let h = self.period;
+        let u = f - k as f64;
+        let (x0, x1, v0, v1) = (self.x[k], self.x[k + 1], self.v[k], self.v[k + 1]);
+        let (u2, u3) = (u * u, u * u * u);
+        let x = (2.0 * u3 - 3.0 * u2 + 1.0) * x0
+            + (u3 - 2.0 * u2 + u) * h * v0
+            + (-2.0 * u3 + 3.0 * u2) * x1
+            + (u3 - u2) * h * v1;
+        let v = (6.0 * u2 - 6.0 * u) / h * (x0 - x1) + (3.0 * u2 - 4.0 * u + 1.0) * v0
+            + (3.0 * u2 - 2.0 * u) * v1;
+        (x, v)
+    }
+
+    /// First time the path crosses `level` going `dir`.
+    fn crossing(&self, level: f64, dir: f64) -> Option<f64> {
+        self.x.windows(2).enumerate().find_map(|(k, w)| {
+            let (a, b) = (dir * (w[0] - level), dir * (w[1] - level));
+            (a < 0.0 && b >= 0.0).then(|| (k as f64 + (-a) / (b - a)) * self.period)
+        })
+    }
+
+    pub(crate) fn rest_x_m(&self) -> f64 {
+        *self.x.last().expect("a path has its start")
+    }
+}
+
+/// The force the controller applies in the period in which the mass breaks
+/// away from rest at `x_m` towards `d`: the first output beyond the static
+/// level, half a period's ramp on when the ramp outruns the output's
+/// quantum (the breakaway then falls anywhere within one period's step).
+pub(crate) fn breakaway_force_n(model: &FrictionModel, exp: &Experiment, x_m: f64, d: Direction) -> f64 {
+    breakaway_sum(model, exp, x_m, d).1
+}
+
+/// `(controller sum, output)` of the breakaway period.
+fn breakaway_sum(model: &FrictionModel, exp: &Experiment, x_m: f64, d: Direction) -> (f64, f64) {
+    let fs = model.static_level_n(d);
+    let s = d.sign();
+    let q = exp.quantization.force_n;
+    let rounding = exp.quantization.force_rounding;
+    let e = -quantize_nearest(exp.quantization.position_m, x_m);
+    let step = (exp.controller.gains.ki * e * exp.controller.implementation.period_s()).abs();
+    let mut sum = fs + s * 0.5 * step;
+    let out = quantize_output(q, sum, rounding);
+    if (out - fs) * s <= 0.0 {
+        sum = if q > 0.0 {
+            let k = if s > 0.0 {
+                (fs / q).floor() + 1.0
+            } else {
+                (fs / q).ceil() - 1.0
+            };
+            match rounding {
+                Rounding::Floor => (k + 0.5) * q,
+                Rounding::Nearest => k * q,
+            }
+        } else {
+            fs + s * 1e-9 * fs.abs().max(1.0)
+        };
+    }
+    (sum, quantize_output(q, sum, rounding))
+}
+
+/// Simulates one shot over `horizon_s` from its start.
+pub(crate) fn simulate_shot(
+    model: &FrictionModel,
+    exp: &Experiment,
+    shot: &Shot,
+    horizon_s: f64,
+) -> Path {
+    let mut sim = match shot.start {
+        ShotStart::Breakaway {
+            x_m,
+            direction,
+            entered_from,
+        } => {
+            let (sum, _) = breakaway_sum(model, exp, x_m, direction);
+            // The controller adds one period's integral before its output.
+            let e = -quantize_nearest(exp.quantization.position_m, x_m);
+            let u_rest =
+                sum - exp.controller.gains.ki * e * exp.controller.implementation.period_s();
+            Simulator::at_rest(model, exp, x_m, u_rest, entered_from)
+        }
+        ShotStart::Known => Simulator::new(model, exp),
+    };
+    let period = sim.period_s();
+    let steps = ((horizon_s / period).ceil() as usize + 1).min(10_000_000);
+    let mut x = Vec::with_capacity(steps + 1);
+    let mut v = Vec::with_capacity(steps + 1);
+    x.push(sim.state().x_m);
+    v.push(sim.state().v_mps);
+    while x.len() <= steps {
+        let held = sim.skip_stuck((steps + 1 - x.len()) as u64, &mut |_| {});
+        if held > 0 {
+            let (xs, vs) = (sim.state().x_m, sim.state().v_mps);
+            for _ in 0..held {
+                x.push(xs);
+                v.push(vs);
+            }
+            continue;
+        }
+        sim.step(&mut |_| {});
+        x.push(sim.state().x_m);
+        v.push(sim.state().v_mps);
+    }
+    Path { period, x, v }
+}
+
+/// The time window a shot's breakaway may be slid over.
+fn tau_bounds(m: &Measured, shot: &Shot) -> (f64, f64) {
+    match shot.start {
+        ShotStart::Known => (-0.05, 0.05),
+        ShotStart::Breakaway { .. } => (m.t[shot.first], shot.mid_t_s),
+    }
+}
+
+/// Sum of squares (m²) of the shot's misfit with its breakaway at `tau`,
+/// and the Gauss-Newton terms `Σ r v`, `Σ v²` of the slide.
+#[inline]
+fn misfit(m: &Measured, shot: &Shot, path: &Path, tau: f64) -> (f64, f64, f64) {
+    let (mut sse, mut g, mut h) = (0.0, 0.0, 0.0);
+    for i in shot.first..shot.last {
+        let (xs, vs) = path.at(m.t[i] - tau);
+        let r = m.x[i] - xs;
+        sse += r * r;
+        g += r * vs;
+        h += vs * vs;
+    }
+    (sse, g, h)
+}
+
+/// The slide that fits the shot best.
+pub(crate) fn align(m: &Measured, shot: &Shot, path: &Path) -> f64 {
+    let (lo, hi) = tau_bounds(m, shot);
+    let tau0 = match shot.start {
+        ShotStart::Known => 0.0,
+        ShotStart::Breakaway { .. } => {
+            let dir = (shot.rest_x_m - path.x[0]).signum();
+            let s_mid = path
+                .crossing(shot.mid_x_m, dir)
+                .or_else(|| path.crossing(0.5 * (path.x[0] + path.rest_x_m()), dir))
+                .unwrap_or(shot.mid_t_s - shot.departure_s);
+            shot.mid_t_s - s_mid
+        }
+    };
+    let mut tau = tau0.clamp(lo, hi);
+    let (mut sse, mut g, mut h) = misfit(m, shot, path, tau);
+    for _ in 0..8 {
+        if h <= 0.0 {
+            break;
+        }
+        // r = x - X(t - tau): dr/dtau = V(t - tau).
+        let mut step = -g / h;
+        let mut accepted = false;
+        for _ in 0..4 {
+            let next = (tau + step).clamp(lo, hi);
+            let (s2, g2, h2) = misfit(m, shot, path, next);
+            if s2 <= sse {
+                let moved = (next - tau).abs();
+                (tau, sse, g, h) = (next, s2, g2, h2);
+                accepted = moved > 1e-7;
+                break;
+            }
+            step *= 0.5;
+        }
+        if !accepted {
+            break;
+        }
+    }
+    tau
+}
+
+/// Horizon a shot's simulation must cover: the window's end seen from the
+/// earliest breakaway allowed.
+fn horizon_s(m: &Measured, shot: &Shot) -> f64 {
+    let (lo, _) = tau_bounds(m, shot);
+    m.t[shot.last - 1] - lo + 0.01
+}
+
+/// Everything the cost compares, for one model.
+pub(crate) struct ShotFit {
+    pub tau_s: f64,
+    pub path: Path,
+}
+
+pub(crate) fn fit_shot(m: &Measured, exp: &Experiment, model: &FrictionModel, shot: &Shot) -> ShotFit {
+    let path = simulate_shot(model, exp, shot, horizon_s(m, shot));
+    let tau_s = align(m, shot, &path);
+    ShotFit { tau_s, path }
+}
+
+/// Pushes the shot's residuals (in standard errors).
+pub(crate) fn shot_residuals(m: &Measured, shot: &Shot, f: &ShotFit, out: &mut Vec<f64>) {
+    let inv = 1.0 / m.sigma_x_m;
+    for i in shot.first..shot.last {
+        let r = (m.x[i] - f.path.at(m.t[i] - f.tau_s).0) * inv;
+        out.push(r.clamp(-MAX_RESIDUAL, MAX_RESIDUAL));
+    }
+}
+
+/// The breakaway readings' residual of direction `d` (in standard errors):
+/// their mean against what the model's level makes the rig read.
+pub(crate) fn reading_residual(m: &Measured, exp: &Experiment, model: &FrictionModel, d: Direction) -> Option<f64> {
+    let r = m.readings[ix(d)].as_ref()?;
+    let predicted = r
+        .sticks
+        .iter()
+        .map(|&(x, _)| breakaway_force_n(model, exp, x, d))
+        .sum::<f64>()
+        / r.sticks.len() as f64;
+    Some(((r.mean_n() - predicted) / r.stderr_n).clamp(-MAX_RESIDUAL, MAX_RESIDUAL))
+}
+
+/// All residuals of `model` for the shots selected.
+pub(crate) fn residuals(m: &Measured, exp: &Experiment, model: &FrictionModel, which: Shots) -> Vec<f64> {
+    let mut out = Vec::with_capacity(m.x.len().min(1 << 20));
+    for shot in &m.shots {
+        let take = match (which, shot.direction()) {
+            (Shots::All, _) | (_, None) => true,
+            (Shots::Breaking(d), Some(s)) => d == s,
+        };
+        if take {
+            let f = fit_shot(m, exp, model, shot);
+            shot_residuals(m, shot, &f, &mut out);
+        }
+    }
+    for d in [Direction::Positive, Direction::Negative] {
+        if matches!(which, Shots::All) || which == Shots::Breaking(d) {
+            out.extend(reading_residual(m, exp, model, d));
+        }
+    }
+    out
+}
+
+pub(crate) fn sum_sq(r: &[f64]) -> f64 {
+    r.iter().map(|v| v * v).sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::controller::Experiment;
+
+    #[test]
+    fn the_breakaway_period_applies_the_first_output_beyond_the_level() {
+        let exp = Experiment::table_4_10();
+        let m = FrictionModel::stiction(1.744, -1.439, 1.2, -1.0, 2.0, 3.0, 0.0).unwrap();
+        let q = exp.quantization.force_n;
+        let up = breakaway_force_n(&m, &exp, -0.004, Direction::Positive);
+        assert!(up > 1.744 && up <= 1.744 + q + 1e-12, "{up}");
+        let down = breakaway_force_n(&m, &exp, 0.004, Direction::Negative);
+        assert!(down < -1.439 && down >= -1.439 - q - 1e-12, "{down}");
+    }
+
+    #[test]
+    fn a_shot_breaks_away_at_once_and_comes_to_rest_across_the_reference() {
+        let exp = Experiment::table_4_10().with_initial_state(None).unwrap();
+        let m = FrictionModel::stiction(1.744, -1.439, 1.2, -1.0, 2.0, 3.0, 0.0).unwrap();
+        let shot = Shot {
+            start: ShotStart::Breakaway {
+                x_m: -0.005,
+                direction: Direction::Positive,
+                entered_from: Some(Direction::Negative),
+            },
+            first: 0,
+            last: 2,
+            mid_t_s: 0.1,
+            mid_x_m: 0.0,
+            rest_x_m: 0.005,
+            departure_s: 0.0,
+        };
+        let p = simulate_shot(&m, &exp, &shot, 3.0);
+        // Moving within the first two periods: the start force is beyond Fs+.
+        assert!(p.x[2] > -0.005, "{:?}", &p.x[..3]);
+        assert!(p.rest_x_m() > 0.0, "rest at {}", p.rest_x_m());
+        let (x, v) = p.at(0.0123);
+        assert!(x > -0.005 && v > 0.0);
+    }
+}

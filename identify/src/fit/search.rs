@@ -1,0 +1,192 @@
+//! The search: argmin's Nelder-Mead in the unconstrained coordinates, under
+//! the fit's budget, cancel flag and progress callback.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
+
+use argmin::core::{CostFunction, Executor, State, TerminationReason, TerminationStatus};
+use argmin::solver::neldermead::NelderMead;
+
+use super::objective::MAX_RESIDUAL;
+use super::{FitControl, FitProgress};
+use crate::friction::Family;
+
+/// What every run of a fit shares: the evaluation budget, the counters the
+/// progress reports, the caller's control.
+pub(crate) struct Budget<'a> {
+    pub control: &'a FitControl<'a>,
+    pub max_evaluations: u64,
+    pub evaluations: AtomicU64,
+    pub iterations: AtomicU64,
+    pub best: Mutex<f64>,
+}
+
+impl<'a> Budget<'a> {
+    pub(crate) fn new(control: &'a FitControl<'a>, max_evaluations: u64) -> Self {
+        Budget {
+            control,
+            max_evaluations,
+            evaluations: AtomicU64::new(0),
+            iterations: AtomicU64::new(0),
+            best: Mutex::new(f64::INFINITY),
+        }
+    }
+
+    /// Whether the budget is spent or the caller cancelled.
+    pub(crate) fn exhausted(&self) -> bool {
+        self.control.cancel.load(Ordering::Relaxed)
+            || self.evaluations.load(Ordering::Relaxed) >= self.max_evaluations
+    }
+
+    /// Counts one evaluation of `family` that cost `cost`.
+    pub(crate) fn count(&self, family: Family, cost: f64) {
+        let total = self.evaluations.fetch_add(1, Ordering::Relaxed) + 1;
+        let best = {
+            let mut b = self.best.lock().unwrap_or_else(|e| e.into_inner());
+            if cost < *b {
+                *b = cost;
+            }
+            *b
+        };
+        if total.is_multiple_of(16) {
+            (self.control.progress)(&FitProgress {
+                family,
+                evaluations: total,
+                iterations: self.iterations.load(Ordering::Relaxed),
+                best_cost: best,
+            });
+        }
+    }
+}
+
+/// The result of one run.
+#[derive(Debug, Clone)]
+pub(crate) struct RunResult {
+    pub cost: f64,
+    pub z: Vec<f64>,
+    pub iterations: u64,
+    pub converged: bool,
+}
+
+/// A distinct error tells the driver that the budget or the caller stopped
+/// the run; the best point so far is kept.
+#[derive(Debug, thiserror::Error)]
+#[error("stopped")]
+struct Stopped;
+
+struct Problem<'f, 'b> {
+    cost: &'f (dyn Fn(&[f64]) -> f64 + Sync),
+    budget: &'f Budget<'b>,
+    family: Family,
+    /// Evaluations of this run; the first `k + 1` build argmin's simplex,
+    /// whose costs it unwraps, so those are always answered.
+    local: AtomicU64,
+    dims: u64,
+    best: Mutex<(f64, Vec<f64>)>,
+}
+
+impl CostFunction for Problem<'_, '_> {
+    type Param = Vec<f64>;
+    type Output = f64;
+
+    fn cost(&self, z: &Vec<f64>) -> Result<f64, argmin::core::Error> {
+        let n = self.local.fetch_add(1, Ordering::Relaxed);
+        if self.budget.exhausted() {
+            if n <= self.dims {
+                return Ok(MAX_RESIDUAL * MAX_RESIDUAL);
+            }
+            return Err(Stopped.into());
+        }
+        let c = (self.cost)(z);
+        let c = if c.is_finite() { c } else { f64::MAX / 4.0 };
+        self.budget.count(self.family, c);
+        let mut b = self.best.lock().unwrap_or_else(|e| e.into_inner());
+        if c < b.0 {
+            *b = (c, z.clone());
+        }
+        Ok(c)
+    }
+}
+
+/// Nelder-Mead from `z0` with per-coordinate initial steps `steps`, until
+/// the simplex's costs spread less than `tol` or `max_iters`.
+pub(crate) fn nelder_mead(
+    cost: &(dyn Fn(&[f64]) -> f64 + Sync),
+    family: Family,
+    budget: &Budget,
+    z0: Vec<f64>,
+    steps: &[f64],
+    tol: f64,
+    max_iters: u64,
+) -> RunResult {
+    let mut simplex = vec![z0.clone()];
+    for (i, s) in steps.iter().enumerate() {
+        let mut v = z0.clone();
+        v[i] += s;
+        simplex.push(v);
+    }
+    let problem = Problem {
+        cost,
+        budget,
+        family,
+        local: AtomicU64::new(0),
+        dims: z0.len() as u64,
+        best: Mutex::new((f64::INFINITY, z0.clone())),
+    };
+    let solver = NelderMead::new(simplex)
+        .with_sd_tolerance(tol)
+        .expect("tolerance is positive");
+    let res = Executor::new(&problem, solver)
+        .configure(|s| s.max_iters(max_iters))
+        .run();
+    let (iterations, converged) = match &res {
+        Ok(r) => (
+            r.state().get_iter(),
+            matches!(
+                r.state().get_termination_status(),
+                TerminationStatus::Terminated(TerminationReason::SolverConverged)
+            ),
+        ),
+        Err(_) => (0, false),
+    };
+    budget.iterations.fetch_add(iterations, Ordering::Relaxed);
+    let (cost, z) = problem.best.into_inner().unwrap_or_else(|e| e.into_inner());
+    RunResult {
+        cost,
+        z,
+        iterations,
+        converged,
+    }
+}
+
+impl CostFunction for &Problem<'_, '_> {
+    type Param = Vec<f64>;
+    type Output = f64;
+    fn cost(&self, z: &Vec<f64>) -> Result<f64, argmin::core::Error> {
+        (*self).cost(z)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::atomic::AtomicBool;
+
+    #[test]
+    fn finds_the_minimum_of_a_valley_and_honours_the_budget() {
+        let cancel = AtomicBool::new(false);
+        let quiet = |_: &FitProgress| {};
+        let control = FitControl {
+            cancel: &cancel,
+            progress: &quiet,
+        };
+        let rosen = |z: &[f64]| (1.0 - z[0]).powi(2) + 100.0 * (z[1] - z[0] * z[0]).powi(2);
+        let budget = Budget::new(&control, 100_000);
+        let r = nelder_mead(&rosen, Family::Stiction, &budget, vec![-1.0, 1.0], &[0.5, 0.5], 1e-12, 5000);
+        assert!((r.z[0] - 1.0).abs() < 1e-3 && (r.z[1] - 1.0).abs() < 1e-3, "{:?}", r.z);
+        let small = Budget::new(&control, 30);
+        let r = nelder_mead(&rosen, Family::Stiction, &small, vec![-1.0, 1.0], &[0.5, 0.5], 1e-12, 5000);
+        assert!(small.evaluations.load(Ordering::Relaxed) <= 30);
+        assert!(!r.converged && r.cost.is_finite());
+    }
+}

@@ -1,0 +1,262 @@
+//! The measured side of the cost: the trace cut into *shots*, one per slip,
+//! and the breakaway readings of the static levels.
+//!
+//! A shot starts where the physics gives its state without any history: at
+//! the end of a stick the mass is at rest at the plateau's position, and the
+//! controller, settled there, is applying the static level it is about to
+//! exceed. From there one slip is simulated to the next rest and compared
+//! sample by sample with the log. No phase drift carries over from one slip
+//! to the next (multiple shooting), and the dwell times, which the noise in
+//! the controller's own reading decides as much as the friction does, are
+//! not part of the cost at all.
+//!
+//! A start-up trace from a known state adds one shot from that state to the
+//! first stick.
+
+use crate::controller::Experiment;
+use crate::friction::Direction;
+use crate::trace::{Stick, Trace, TraceAnalysis, SHAPE_MIN_JUMP_TOLS};
+
+/// Where a shot starts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum ShotStart {
+    /// At rest on a plateau at `x_m`, breaking away towards `direction`.
+    Breakaway {
+        x_m: f64,
+        direction: Direction,
+        entered_from: Option<Direction>,
+    },
+    /// The experiment's initial state, at the trace's time 0.
+    Known,
+}
+
+/// One slip of the log, compared from `first` to `last` (exclusive).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Shot {
+    pub start: ShotStart,
+    pub first: usize,
+    pub last: usize,
+    /// Measured midpoint crossing of the slip (trace time), and the level
+    /// crossed: where the simulated slip is first aligned.
+    pub mid_t_s: f64,
+    pub mid_x_m: f64,
+    /// The measured rest position the slip ends at.
+    pub rest_x_m: f64,
+    /// Estimated breakaway time on the trace's clock.
+    pub departure_s: f64,
+}
+
+impl Shot {
+    pub(crate) fn direction(&self) -> Option<Direction> {
+        match self.start {
+            ShotStart::Breakaway { direction, .. } => Some(direction),
+            ShotStart::Known => None,
+        }
+    }
+}
+
+/// The breakaway readings of one static level.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Readings {
+    /// `(plateau x, force at breakaway)` per stick.
+    pub sticks: Vec<(f64, f64)>,
+    /// Standard error of their mean (N).
+    pub stderr_n: f64,
+}
+
+impl Readings {
+    pub(crate) fn mean_n(&self) -> f64 {
+        self.sticks.iter().map(|s| s.1).sum::<f64>() / self.sticks.len() as f64
+    }
+}
+
+/// The measured side of the cost, built once per fit.
+#[derive(Debug, Clone)]
+pub(crate) struct Measured {
+    pub t: Vec<f64>,
+    pub x: Vec<f64>,
+    /// One-sigma error of a logged position: noise and the quantum's
+    /// uniform error.
+    pub sigma_x_m: f64,
+    pub shots: Vec<Shot>,
+    /// Positive: Fs+ (sticks at x < 0); negative: Fs-.
+    pub readings: [Option<Readings>; 2],
+}
+
+/// Index of a direction in per-direction arrays.
+pub(crate) fn ix(d: Direction) -> usize {
+    usize::from(d == Direction::Negative)
+}
+
+/// Samples of the next stick kept in a shot's window: enough to weigh the
+/// rest position (0.25 s, at least 3 samples), never the whole dwell, whose
+/// length the controller's noise sets.
+fn tail_samples(log_interval_s: f64) -> usize {
+    ((0.25 / log_interval_s).ceil() as usize).max(3)
+}
+
+/// The first time after `from` at which the log crosses `level` going
+/// `dir`, interpolated between samples.
+fn crossing(t: &[f64], x: &[f64], from: usize, to: usize, level: f64, dir: f64) -> Option<f64> {
+    (from..to.min(x.len() - 1)).find_map(|k| {
+        let (a, b) = (dir * (x[k] - level), dir * (x[k + 1] - level));
+        (a < 0.0 && b >= 0.0).then(|| t[k] + (t[k + 1] - t[k]) * (-a) / (b - a))
+    })
+}
+
+pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Measured {
+    let (t, x) = (trace.t_s(), trace.x_m());
+    let n = t.len();
+    let q = exp.quantization.position_m;
+    let sigma_x_m = a.noise_m.max(q / 12f64.sqrt()).max(1e-7);
+    let tail = tail_samples(a.log_interval_s);
+    let min_jump = SHAPE_MIN_JUMP_TOLS * a.rest_tolerance_m;
+    let mut shots = Vec::new();
+    let sticks = &a.sticks;
+
+    // A start-up from a known state: one shot to the first arrival.
+    let mut from_stick = 0;
+    if let Some(init) = exp.initial_state {
+        if let Some(k) = sticks.iter().position(|s| s.start_index > 0) {
+            let s = &sticks[k];
+            let last = (s.start_index + tail).min(s.end_index + 1).min(n);
+            let mid_x = 0.5 * (init.x_m + s.x_m);
+            let dir = (s.x_m - init.x_m).signum();
+            shots.push(Shot {
+                start: ShotStart::Known,
+                first: 0,
+                last,
+                mid_t_s: crossing(t, x, 0, s.start_index, mid_x, dir).unwrap_or(0.0),
+                mid_x_m: mid_x,
+                rest_x_m: s.x_m,
+                departure_s: 0.0,
+            });
+            from_stick = k;
+        }
+    }
+
+    for w in sticks[from_stick..].windows(2) {
+        let (s, next) = (&w[0], &w[1]);
+        let Some(force) = s.breakaway_force_n else {
+            continue;
+        };
+        let jump = next.x_m - s.x_m;
+        // A creep of a few rest tolerances is shaped by the noise in the
+        // controller's reading, not by the slipping force.
+        if jump.abs() < min_jump {
+            continue;
+        }
+        let direction = if force > 0.0 {
+            Direction::Positive
+        } else {
+            Direction::Negative
+        };
+        // A slip that moves against its breakaway force is not one.
+        if jump * direction.sign() <= 0.0 {
+            continue;
+        }
+        // The window opens well before the last sample read as at rest:
+        // with a noisy log the rest tolerance spans a quantum or more, and
+        // the slip has started a few samples before it is left.
+        let lead = (0.2f64).max(2.0 * a.log_interval_s);
+        let first = (s.start_index..=s.end_index)
+            .find(|&k| t[k] >= t[s.end_index] - lead)
+            .unwrap_or(s.start_index);
+        let last = (next.start_index + tail).min(next.end_index + 1).min(n);
+        let mid_x = s.x_m + 0.5 * jump;
+        let Some(mid_t) = crossing(t, x, s.end_index, next.start_index, mid_x, jump.signum())
+        else {
+            continue;
+        };
+        shots.push(Shot {
+            start: ShotStart::Breakaway {
+                x_m: s.x_m,
+                direction,
+                entered_from: s.entered_from,
+            },
+            first,
+            last,
+            mid_t_s: mid_t,
+            mid_x_m: mid_x,
+            rest_x_m: next.x_m,
+            departure_s: s.end_s,
+        });
+    }
+
+    let readings = [Direction::Positive, Direction::Negative].map(|d| readings(a, exp, d));
+    Measured {
+        t: t.to_vec(),
+        x: x.to_vec(),
+        sigma_x_m,
+        shots,
+        readings,
+    }
+}
+
+/// Breakaway readings of the level of direction `d` (from sticks on the
+/// other side of the reference), with the standard error of their mean.
+fn readings(a: &TraceAnalysis, exp: &Experiment, d: Direction) -> Option<Readings> {
+    let sticks: Vec<(f64, f64)> = a
+        .sticks
+        .iter()
+        .filter_map(|s: &Stick| {
+            let f = s.breakaway_force_n?;
+            (f * d.sign() > 0.0).then_some((s.x_m, f))
+        })
+        .collect();
+    if sticks.is_empty() {
+        return None;
+    }
+    let n = sticks.len() as f64;
+    let mean = sticks.iter().map(|s| s.1).sum::<f64>() / n;
+    let var = if sticks.len() > 1 {
+        sticks.iter().map(|s| (s.1 - mean).powi(2)).sum::<f64>() / (n - 1.0)
+    } else {
+        0.0
+    };
+    // A reading is read off a ramp known to a force quantum and to a
+    // logging interval's worth of the ramp: below that the spread means
+    // nothing.
+    let mean_x = sticks.iter().map(|s| s.0.abs()).sum::<f64>() / n;
+    let ramp = exp.controller.gains.ki.abs() * mean_x * a.log_interval_s;
+    let floor = exp.quantization.force_n.max(1e-4).hypot(ramp) / 12f64.sqrt();
+    Some(Readings {
+        sticks,
+        stderr_n: var.sqrt().max(floor) / n.sqrt(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::friction::FrictionModel;
+    use crate::synthetic::{rig_trace, LoggerOptions};
+    use crate::trace::{analyze, AnalysisOptions};
+
+    #[test]
+    fn a_limit_cycle_gives_one_shot_per_slip_in_both_directions() {
+        let exp = Experiment::table_4_10();
+        let truth = FrictionModel::stiction(1.744, -1.439, 1.2, -1.0, 2.0, 3.0, 0.0).unwrap();
+        let opts = LoggerOptions {
+            duration_s: 60.0,
+            log_hz: 100.0,
+            noise_m: 0.0001,
+            skip_s: 30.0,
+            seed: 3,
+        };
+        let trace = rig_trace(&truth, &exp.with_initial_state(None).unwrap(), &opts).unwrap();
+        let exp = exp.with_initial_state(None).unwrap();
+        let a = analyze(&trace, &AnalysisOptions::for_quantum(exp.quantization.position_m));
+        let m = measure(&trace, &exp, &a);
+        let plus = m.shots.iter().filter(|s| s.direction() == Some(Direction::Positive)).count();
+        let minus = m.shots.iter().filter(|s| s.direction() == Some(Direction::Negative)).count();
+        assert!(plus >= 3 && minus >= 3, "{plus} / {minus} shots");
+        assert!(plus.abs_diff(minus) <= 1);
+        for s in &m.shots {
+            assert!(s.first < s.last && s.last <= m.t.len());
+            assert!(m.t[s.first] <= s.mid_t_s && s.mid_t_s <= m.t[s.last - 1]);
+        }
+        let fs_plus = m.readings[0].as_ref().unwrap().mean_n();
+        assert!((fs_plus / 1.744 - 1.0).abs() < 0.01, "{fs_plus}");
+    }
+}

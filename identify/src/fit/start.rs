@@ -1,0 +1,136 @@
+//! Where the searches start: a coarse grid over each family's slipping
+//! curve, scored per direction of breakaway.
+//!
+//! A slip towards +x is shaped by the positive curve alone (the negative
+//! one enters only through a turn), so one grid point scores both
+//! directions at once and the best point of each direction combines into
+//! one start: a grid of `n` points searches `n²` combinations.
+
+use crate::controller::Experiment;
+use crate::friction::{Direction, Family};
+
+use super::objective::{residuals, sum_sq, Shots};
+use super::params::{Kind, Spec};
+use super::shots::Measured;
+
+/// Per direction: the shape parameters of one grid point, in the order of
+/// [`Kind`]s of that direction (`F0Frac`, `DropFrac`, `V0`, `B`, as the
+/// family has them).
+fn grid(family: Family) -> Vec<[f64; 4]> {
+    const B: [f64; 6] = [0.05, 0.3, 1.5, 5.0, 15.0, 40.0];
+    let mut g = Vec::new();
+    match family {
+        Family::Coulomb => {
+            for b in [0.02, 0.05, 0.15, 0.4, 1.0, 2.5, 6.0, 15.0, 40.0] {
+                g.push([1.0, 0.0, 0.0, b]);
+            }
+        }
+        Family::Stiction => {
+            for f0 in [0.35, 0.5, 0.62, 0.72, 0.8, 0.87, 0.93, 0.97] {
+                for b in B {
+                    g.push([f0, 0.0, 0.0, b]);
+                }
+            }
+        }
+        Family::Exponential => {
+            for drop in [0.08, 0.2, 0.35, 0.5] {
+                for v0 in [0.01, 0.04, 0.15] {
+                    for b in B {
+                        g.push([1.0, drop, v0, b]);
+                    }
+                }
+            }
+        }
+        Family::General => {
+            for f0 in [0.6, 0.8, 0.93] {
+                for drop in [0.1, 0.3] {
+                    for v0 in [0.02, 0.1] {
+                        for b in [0.1, 1.0, 5.0, 20.0] {
+                            g.push([f0, drop, v0, b]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    g
+}
+
+/// `z` with both directions' shape parameters set from `plus` and `minus`
+/// and the static levels (if fitted) at their centre.
+fn z_for(spec: &Spec, plus: &[f64; 4], minus: &[f64; 4]) -> Vec<f64> {
+    spec.params
+        .iter()
+        .map(|p| {
+            let g = if p.kind.direction() == Direction::Positive {
+                plus
+            } else {
+                minus
+            };
+            let v = match p.kind {
+                Kind::Fs(_) => 0.5 * (p.lo + p.hi),
+                Kind::F0Frac(_) => g[0],
+                Kind::DropFrac(_) => g[1],
+                Kind::V0(_) => g[2],
+                Kind::B(_) => g[3],
+            };
+            p.z_inside(v)
+        })
+        .collect()
+}
+
+/// The best starts of `spec`'s family, best first: each direction's best
+/// grid point combined, then the runners-up. Returns the starts and the
+/// number of cost evaluations the scan spent.
+pub(crate) fn starts(
+    m: &Measured,
+    exp: &Experiment,
+    spec: &Spec,
+    count: usize,
+) -> (Vec<Vec<f64>>, u64) {
+    let g = grid(spec.family);
+    let scores: Vec<(f64, f64)> = g
+        .iter()
+        .map(|p| {
+            let z = z_for(spec, p, p);
+            match spec.model(&z) {
+                Ok(model) => (
+                    sum_sq(&residuals(m, exp, &model, Shots::Breaking(Direction::Positive))),
+                    sum_sq(&residuals(m, exp, &model, Shots::Breaking(Direction::Negative))),
+                ),
+                Err(_) => (f64::INFINITY, f64::INFINITY),
+            }
+        })
+        .collect();
+    let ranked = |pick: fn(&(f64, f64)) -> f64| {
+        let mut idx: Vec<usize> = (0..g.len()).collect();
+        idx.sort_by(|&a, &b| pick(&scores[a]).total_cmp(&pick(&scores[b])));
+        idx
+    };
+    let plus = ranked(|s| s.0);
+    let minus = ranked(|s| s.1);
+    let out = (0..count.max(1))
+        .map(|k| {
+            let (a, b) = (plus[k.min(plus.len() - 1)], minus[k.min(minus.len() - 1)]);
+            z_for(spec, &g[a], &g[b])
+        })
+        .collect();
+    // Each grid point simulates every shot once (two half-costs).
+    (out, g.len() as u64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_family_has_a_grid_inside_its_bounds() {
+        for family in Family::ALL {
+            let spec = Spec::new(family, (1.5, -1.3), false, 100.0, 0.0);
+            for p in grid(family) {
+                let z = z_for(&spec, &p, &p);
+                assert!(spec.model(&z).is_ok(), "{family:?} {p:?}");
+            }
+        }
+    }
+}
