@@ -20,7 +20,6 @@ use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
 use tower_http::trace::TraceLayer;
 
-use crate::auth::TokenCache;
 use crate::config::ServeConfig;
 use crate::error::ApiError;
 use crate::jobs::{self, Registry, WorkerContext};
@@ -34,7 +33,6 @@ pub struct AppState {
     pub registry: Arc<Registry>,
     /// Wakes idle workers when a fit is queued.
     pub wake: Arc<Notify>,
-    pub tokens: Arc<TokenCache>,
     pub rigs: Arc<crate::http::RigCache>,
     pub metrics: crate::metrics::Metrics,
     /// `true` once shutdown has begun (ends SSE streams).
@@ -86,6 +84,10 @@ pub fn router(state: AppState) -> Router {
             .layer(axum::middleware::from_fn(crate::metrics::track_requests))
             .layer(axum::middleware::from_fn(crate::error::problem_middleware))
             .layer(CatchPanicLayer::new())
+            .layer(axum::middleware::from_fn_with_state(
+                state.config.body_read_timeout(),
+                crate::serve::body_deadline,
+            ))
             .layer(axum::extract::DefaultBodyLimit::max(state.config.max_body_bytes)),
     )
 }
@@ -102,7 +104,6 @@ impl Application {
             config: Arc::new(config),
             registry: Arc::new(Registry::default()),
             wake: Arc::new(Notify::new()),
-            tokens: Arc::new(TokenCache::default()),
             rigs: Arc::new(crate::http::RigCache::default()),
             metrics,
             shutdown,
@@ -155,15 +156,14 @@ impl Application {
         }
         let app = router(state.clone());
         let tx = shutdown_tx.clone();
-        let serve =
-            axum::serve(listener, app.into_make_service()).with_graceful_shutdown(async move {
-                signal.await;
-                tracing::info!(
-                    "shutdown requested: no new connections; running fits get the grace period"
-                );
-                let _ = tx.send(true);
-            });
-        serve.await?;
+        crate::serve::serve(listener, app, cfg.header_read_timeout(), async move {
+            signal.await;
+            tracing::info!(
+                "shutdown requested: no new connections; running fits get the grace period"
+            );
+            let _ = tx.send(true);
+        })
+        .await?;
         let _ = shutdown_tx.send(true);
         // Workers finish or re-queue their fits within the grace period.
         let bound = cfg.shutdown_grace() + Duration::from_secs(30);

@@ -38,6 +38,14 @@ pub enum TokenCommand {
         #[arg(long, env = "DATABASE_URL", default_value = DEFAULT_DATABASE_URL)]
         database_url: String,
     },
+    /// Revoke a token (effective at once, in every instance sharing the database).
+    Revoke {
+        /// The token as `token create` printed it.
+        #[arg(long)]
+        token: String,
+        #[arg(long, env = "DATABASE_URL", default_value = DEFAULT_DATABASE_URL)]
+        database_url: String,
+    },
 }
 
 #[derive(Debug, Clone, Args)]
@@ -75,6 +83,22 @@ pub struct ServeConfig {
     /// On SIGTERM, how long running fits may take to finish before they are re-queued, in seconds.
     #[arg(long, env = "STICKSLIP_SHUTDOWN_GRACE_S", default_value_t = 10.0)]
     pub shutdown_grace_s: f64,
+    /// How long a client may take to send a request's head (request line and headers), in seconds;
+    /// past it the connection is closed. Also how long an idle keep-alive connection stays open.
+    #[arg(long, env = "STICKSLIP_HEADER_READ_TIMEOUT_S", default_value_t = 10.0)]
+    pub header_read_timeout_s: f64,
+    /// How long a client may take to send a request's body once its head arrived, in seconds;
+    /// past it the request is answered 408.
+    #[arg(long, env = "STICKSLIP_BODY_READ_TIMEOUT_S", default_value_t = 60.0)]
+    pub body_read_timeout_s: f64,
+    /// How long an unanswered Idempotency-Key reservation holds, in seconds: after it, a retry of a
+    /// request that was cut off (a crash) runs again instead of answering 409.
+    #[arg(
+        long,
+        env = "STICKSLIP_IDEMPOTENCY_RESERVATION_S",
+        default_value_t = 60.0
+    )]
+    pub idempotency_reservation_s: f64,
     /// Log format: `json` or `text`.
     #[arg(long, env = "STICKSLIP_LOG_FORMAT", default_value = "json")]
     pub log_format: String,
@@ -95,6 +119,9 @@ impl ServeConfig {
             lease_s: 30.0,
             poll_interval_ms: 1000,
             shutdown_grace_s: 10.0,
+            idempotency_reservation_s: 60.0,
+            header_read_timeout_s: 10.0,
+            body_read_timeout_s: 60.0,
             log_format: "text".into(),
         }
     }
@@ -115,6 +142,15 @@ impl ServeConfig {
     }
     pub fn shutdown_grace(&self) -> Duration {
         Duration::from_secs_f64(self.shutdown_grace_s.clamp(0.0, 3600.0))
+    }
+    pub fn header_read_timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.header_read_timeout_s.clamp(0.1, 3600.0))
+    }
+    pub fn body_read_timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.body_read_timeout_s.clamp(0.1, 86_400.0))
+    }
+    pub fn idempotency_reservation(&self) -> Duration {
+        Duration::from_secs_f64(self.idempotency_reservation_s.clamp(0.1, 86_400.0))
     }
     pub fn poll_interval(&self) -> Duration {
         Duration::from_millis(self.poll_interval_ms.clamp(10, 60_000))

@@ -15,6 +15,66 @@ use utoipa::ToSchema;
 
 pub const PROBLEM_JSON: &str = "application/problem+json";
 
+/// The longest `detail` or error `message` a problem document carries; a
+/// longer one (it echoes a huge value) keeps its start and its end.
+pub const MAX_DETAIL_BYTES: usize = 600;
+
+/// What the renderer of a problem needs to know of the request it answers.
+#[derive(Debug, Clone)]
+pub struct RequestContext {
+    /// The request path (the problem's `instance`).
+    pub instance: String,
+    pub request_id: Option<String>,
+}
+
+tokio::task_local! {
+    /// Set by [`problem_middleware`] around the request's handling, so that a
+    /// problem is rendered once, complete, where it is made.
+    static REQUEST: RequestContext;
+}
+
+/// The context of the request being handled, if any.
+pub fn request_context() -> Option<RequestContext> {
+    REQUEST.try_with(|c| c.clone()).ok()
+}
+
+/// `text` cut to at most about `max` bytes: its start and its end, with what
+/// was left out said in the middle.
+pub fn cut(text: &str, max: usize) -> String {
+    if text.len() <= max {
+        return text.to_string();
+    }
+    let half = max / 2;
+    let mut head = half;
+    while !text.is_char_boundary(head) {
+        head -= 1;
+    }
+    let mut tail = text.len() - half;
+    while !text.is_char_boundary(tail) {
+        tail += 1;
+    }
+    format!(
+        "{} [... {} bytes left out ...] {}",
+        &text[..head],
+        tail - head,
+        &text[tail..]
+    )
+}
+
+/// Stamps `instance` and `request_id` of the current request on a problem
+/// document that lacks them.
+pub fn stamp_context(value: &mut serde_json::Value) {
+    let (Some(ctx), Some(obj)) = (request_context(), value.as_object_mut()) else {
+        return;
+    };
+    obj.entry("instance")
+        .or_insert_with(|| serde_json::Value::String(ctx.instance));
+    if let Some(id) = ctx.request_id {
+        obj.entry("request_id")
+            .or_insert(serde_json::Value::String(id));
+    }
+}
+
 /// One located problem in an uploaded document.
 #[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
 pub struct FieldError {
@@ -55,6 +115,8 @@ pub struct ApiError {
     pub detail: String,
     pub errors: Vec<FieldError>,
     pub www_authenticate: Option<&'static str>,
+    /// Seconds for `Retry-After` (a 503).
+    pub retry_after_s: Option<u32>,
 }
 
 impl ApiError {
@@ -71,6 +133,7 @@ impl ApiError {
             detail: detail.into(),
             errors: Vec::new(),
             www_authenticate: None,
+            retry_after_s: None,
         }
     }
     pub fn not_found(what: &str) -> Self {
@@ -163,11 +226,31 @@ impl ApiError {
             type_: format!("/problems/{}", self.slug),
             title: self.title.to_string(),
             status: self.status.as_u16(),
-            detail: self.detail.clone(),
+            detail: cut(&self.detail, MAX_DETAIL_BYTES),
             instance: None,
             request_id: None,
-            errors: self.errors.clone(),
+            errors: self
+                .errors
+                .iter()
+                .take(100)
+                .map(|e| FieldError {
+                    line: e.line,
+                    column: e.column.as_deref().map(|c| cut(c, 200)),
+                    message: cut(&e.message, MAX_DETAIL_BYTES),
+                })
+                .collect(),
         }
+    }
+
+    /// The problem document of the request being handled: with its
+    /// `instance` and `request_id`.
+    pub fn problem_here(&self) -> Problem {
+        let mut p = self.problem();
+        if let Some(ctx) = request_context() {
+            p.instance = Some(ctx.instance);
+            p.request_id = ctx.request_id;
+        }
+        p
     }
 }
 
@@ -185,7 +268,7 @@ impl std::fmt::Display for ApiError {
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        let body = serde_json::to_vec(&self.problem()).unwrap_or_default();
+        let body = serde_json::to_vec(&self.problem_here()).unwrap_or_default();
         let mut resp = (self.status, body).into_response();
         resp.headers_mut()
             .insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));
@@ -193,15 +276,60 @@ impl IntoResponse for ApiError {
             resp.headers_mut()
                 .insert(header::WWW_AUTHENTICATE, HeaderValue::from_static(w));
         }
+        if let Some(s) = self.retry_after_s {
+            resp.headers_mut()
+                .insert(header::RETRY_AFTER, HeaderValue::from(s));
+        }
         resp
+    }
+}
+
+/// Whether a database error means the database cannot be reached or used
+/// just now (down, restarting, out of connections, locked), rather than a
+/// fault of the statement.
+pub fn is_outage(e: &sqlx::Error) -> bool {
+    match e {
+        sqlx::Error::Io(_)
+        | sqlx::Error::Tls(_)
+        | sqlx::Error::PoolTimedOut
+        | sqlx::Error::PoolClosed
+        | sqlx::Error::WorkerCrashed => true,
+        sqlx::Error::Database(d) => {
+            let code = d.code().unwrap_or_default();
+            // PostgreSQL: connection exceptions (08), login refused (28),
+            // too many connections (53300), shutting down (57P0x).
+            // SQLite: busy (5), locked (6), I/O error (10), full (13), can't open (14),
+            // with their extended codes (low byte).
+            match code.parse::<i64>() {
+                Ok(n) if d.kind() == sqlx::error::ErrorKind::Other && code.len() < 5 => {
+                    matches!(n & 0xff, 5 | 6 | 10 | 13 | 14)
+                }
+                _ => {
+                    code.starts_with("08")
+                        || code.starts_with("28")
+                        || code == "53300"
+                        || code.starts_with("57P")
+                }
+            }
+        }
+        _ => false,
     }
 }
 
 impl From<sqlx::Error> for ApiError {
     fn from(e: sqlx::Error) -> Self {
+        if is_outage(&e) {
+            tracing::error!(error = %e, "database unavailable");
+            let mut a = ApiError::unavailable("the database is unavailable; retry later");
+            a.retry_after_s = Some(RETRY_AFTER_S);
+            return a;
+        }
         ApiError::internal(format!("database: {e}"))
     }
 }
+
+/// `Retry-After` of a 503 for a database outage, in seconds.
+pub const RETRY_AFTER_S: u32 = 5;
 
 impl From<JsonRejection> for ApiError {
     fn from(r: JsonRejection) -> Self {
@@ -227,8 +355,28 @@ impl From<JsonRejection> for ApiError {
     }
 }
 
+/// The body timeout in an error's chain of sources, if it is there.
+fn body_timeout(e: &(dyn std::error::Error + 'static)) -> Option<crate::serve::BodyTimeout> {
+    let mut cur = Some(e);
+    while let Some(e) = cur {
+        if let Some(t) = e.downcast_ref::<crate::serve::BodyTimeout>() {
+            return Some(*t);
+        }
+        cur = e.source();
+    }
+    None
+}
+
 impl From<BytesRejection> for ApiError {
     fn from(r: BytesRejection) -> Self {
+        if let Some(t) = body_timeout(&r) {
+            return ApiError::new(
+                StatusCode::REQUEST_TIMEOUT,
+                "timeout",
+                "Request Timeout",
+                format!("{t} (STICKSLIP_BODY_READ_TIMEOUT_S)"),
+            );
+        }
         if r.status() == StatusCode::PAYLOAD_TOO_LARGE {
             ApiError::too_large(format!("the body exceeds the limit: {}", r.body_text()))
         } else {
@@ -272,58 +420,57 @@ fn title_for(status: StatusCode) -> (&'static str, &'static str) {
     }
 }
 
-/// Makes every error response a problem document and stamps `instance` and
-/// `request_id` on it.
+/// Makes every error response a problem document. The request's path and
+/// id are put where the renderers read them ([`request_context`]), so that
+/// a problem made by a handler or an extractor is complete as rendered and
+/// passes through untouched; only an error response that is not a problem
+/// document (axum's own 404/405, a caught panic) is rendered here.
 pub async fn problem_middleware(
     req: axum::extract::Request,
     next: axum::middleware::Next,
 ) -> Response {
-    let path = req.uri().path().to_string();
-    let request_id = req
-        .headers()
-        .get("x-request-id")
-        .and_then(|v| v.to_str().ok())
-        .map(str::to_string);
-    let resp = next.run(req).await;
+    let ctx = RequestContext {
+        instance: req.uri().path().to_string(),
+        request_id: req
+            .headers()
+            .get("x-request-id")
+            .and_then(|v| v.to_str().ok())
+            .map(str::to_string),
+    };
+    let resp = REQUEST.scope(ctx.clone(), next.run(req)).await;
     let status = resp.status();
     if !(status.is_client_error() || status.is_server_error()) {
         return resp;
     }
-    let (mut parts, body) = resp.into_parts();
-    let is_problem = parts
-        .headers
+    let is_problem = resp
+        .headers()
         .get(header::CONTENT_TYPE)
         .map(|v| v.as_bytes().starts_with(PROBLEM_JSON.as_bytes()))
         .unwrap_or(false);
-    let bytes = axum::body::to_bytes(body, 1 << 20)
+    if is_problem {
+        return resp;
+    }
+    let (mut parts, body) = resp.into_parts();
+    // These bodies are short texts; a long one is cut anyway.
+    let bytes = axum::body::to_bytes(body, 64 * 1024)
         .await
         .unwrap_or_default();
-    let mut value: serde_json::Value = if is_problem {
-        serde_json::from_slice(&bytes).unwrap_or_else(|_| serde_json::json!({}))
-    } else {
-        let (slug, title) = title_for(status);
-        let text = String::from_utf8_lossy(&bytes).trim().to_string();
-        let detail = if text.is_empty() {
-            match status.as_u16() {
-                404 => format!("no route for {path}"),
-                405 => format!("method not allowed on {path}"),
-                _ => title.to_string(),
-            }
-        } else {
-            text
-        };
-        serde_json::to_value(ApiError::new(status, slug, title, detail).problem())
-            .unwrap_or_default()
-    };
-    if let Some(obj) = value.as_object_mut() {
-        obj.entry("instance")
-            .or_insert_with(|| serde_json::Value::String(path));
-        if let Some(id) = request_id {
-            obj.entry("request_id")
-                .or_insert(serde_json::Value::String(id));
+    let (slug, title) = title_for(status);
+    let text = String::from_utf8_lossy(&bytes).trim().to_string();
+    let path = &ctx.instance;
+    let detail = if text.is_empty() {
+        match status.as_u16() {
+            404 => format!("no route for {path}"),
+            405 => format!("method not allowed on {path}"),
+            _ => title.to_string(),
         }
-    }
-    let body = serde_json::to_vec(&value).unwrap_or_default();
+    } else {
+        text
+    };
+    let mut problem = ApiError::new(status, slug, title, detail).problem();
+    problem.instance = Some(ctx.instance);
+    problem.request_id = ctx.request_id;
+    let body = serde_json::to_vec(&problem).unwrap_or_default();
     parts
         .headers
         .insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));

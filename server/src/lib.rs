@@ -11,6 +11,7 @@ pub mod jobs;
 pub mod metrics;
 pub mod openapi;
 pub mod pipeline;
+pub mod serve;
 pub mod store;
 pub mod telemetry;
 pub mod wire;
@@ -30,6 +31,10 @@ pub fn main_entry() -> ExitCode {
         Command::Token(TokenCommand::Create { lab, database_url }) => {
             run_async(token_create(lab, database_url))
         }
+        Command::Token(TokenCommand::Revoke {
+            token,
+            database_url,
+        }) => run_async(token_revoke(token, database_url)),
         Command::Offline(cmd) => cli::run(cmd),
     }
 }
@@ -82,4 +87,14 @@ async fn token_create(lab: String, database_url: String) -> anyhow::Result<()> {
     );
     println!("{token}");
     Ok(())
+}
+
+async fn token_revoke(token: String, database_url: String) -> anyhow::Result<()> {
+    let store = store::connect(&database_url, 1).await?;
+    if store.delete_token(&auth::hash_token(token.trim())).await? {
+        eprintln!("revoked the token");
+        Ok(())
+    } else {
+        anyhow::bail!("no such token (already revoked, or another database)")
+    }
 }

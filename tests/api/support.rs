@@ -36,6 +36,15 @@ impl Db {
         }
     }
 
+    /// A database at `url` that the test manages itself.
+    pub fn at(url: String) -> Db {
+        Db {
+            url,
+            dir: tempfile::tempdir().unwrap(),
+            pg_schema: None,
+        }
+    }
+
     pub async fn postgres() -> Db {
         let base = pg_base_url();
         let admin = sqlx::PgPool::connect(&base).await.unwrap_or_else(|e| {

@@ -421,48 +421,56 @@ pub async fn release_requeues(s: DynStore) {
     assert_eq!((again.id, again.attempts), (f, 1));
 }
 
+fn reserved(r: IdempotencyReservation) -> String {
+    match r {
+        IdempotencyReservation::Reserved(token) => token,
+        o => panic!("expected a reservation, got {o:?}"),
+    }
+}
+
+/// Reservations made before this are expired; none is, here.
+const NOT_EXPIRED: i64 = 0;
+
 pub async fn idempotency_keys(s: DynStore) {
     let a = lab(&s, "a").await;
     let b = lab(&s, "b").await;
-    let r = s
-        .reserve_idempotency_key(&a, "POST /v1/fits", "k1", "h1")
-        .await
-        .unwrap();
-    assert_eq!(r, IdempotencyReservation::Reserved);
+    let t1 = reserved(
+        s.reserve_idempotency_key(&a, "POST /v1/fits", "k1", "h1", NOT_EXPIRED)
+            .await
+            .unwrap(),
+    );
     match s
-        .reserve_idempotency_key(&a, "POST /v1/fits", "k1", "h1")
+        .reserve_idempotency_key(&a, "POST /v1/fits", "k1", "h1", NOT_EXPIRED)
         .await
         .unwrap()
     {
         IdempotencyReservation::Existing(rec) => assert!(rec.status_code.is_none(), "in flight"),
         o => panic!("{o:?}"),
     }
-    assert_eq!(
-        s.reserve_idempotency_key(&b, "POST /v1/fits", "k1", "h1")
+    let tb = reserved(
+        s.reserve_idempotency_key(&b, "POST /v1/fits", "k1", "h1", NOT_EXPIRED)
             .await
             .unwrap(),
-        IdempotencyReservation::Reserved,
-        "keys are scoped per lab"
     );
-    assert_eq!(
-        s.reserve_idempotency_key(&a, "POST /v1/rigs", "k1", "h1")
+    reserved(
+        s.reserve_idempotency_key(&a, "POST /v1/rigs", "k1", "h1", NOT_EXPIRED)
             .await
             .unwrap(),
-        IdempotencyReservation::Reserved,
-        "and per route"
     );
-    s.complete_idempotency_key(
-        &a,
-        "POST /v1/fits",
-        "k1",
-        202,
-        "{\"id\":1}",
-        Some("/v1/fits/1"),
-    )
-    .await
-    .unwrap();
+    assert!(s
+        .complete_idempotency_key(
+            &a,
+            "POST /v1/fits",
+            "k1",
+            &t1,
+            202,
+            "{\"id\":1}",
+            Some("/v1/fits/1"),
+        )
+        .await
+        .unwrap());
     match s
-        .reserve_idempotency_key(&a, "POST /v1/fits", "k1", "h2")
+        .reserve_idempotency_key(&a, "POST /v1/fits", "k1", "h2", NOT_EXPIRED)
         .await
         .unwrap()
     {
@@ -474,26 +482,79 @@ pub async fn idempotency_keys(s: DynStore) {
         }
         o => panic!("{o:?}"),
     }
-    s.release_idempotency_key(&b, "POST /v1/fits", "k1")
+    s.release_idempotency_key(&b, "POST /v1/fits", "k1", &tb)
         .await
         .unwrap();
-    assert_eq!(
-        s.reserve_idempotency_key(&b, "POST /v1/fits", "k1", "h9")
+    reserved(
+        s.reserve_idempotency_key(&b, "POST /v1/fits", "k1", "h9", NOT_EXPIRED)
             .await
             .unwrap(),
-        IdempotencyReservation::Reserved,
-        "a released reservation can be taken again"
     );
-    s.release_idempotency_key(&a, "POST /v1/fits", "k1")
+    s.release_idempotency_key(&a, "POST /v1/fits", "k1", &t1)
         .await
         .unwrap();
     assert!(
         matches!(
-            s.reserve_idempotency_key(&a, "POST /v1/fits", "k1", "h1")
+            s.reserve_idempotency_key(&a, "POST /v1/fits", "k1", "h1", i64::MAX)
                 .await
                 .unwrap(),
             IdempotencyReservation::Existing(_)
         ),
-        "a completed key is never released"
+        "a completed key is never released, nor expires"
     );
+}
+
+/// A reservation left unanswered (its request was cut off) expires: a retry
+/// of the same request takes it over, and the old holder can then neither
+/// complete nor release it.
+pub async fn idempotency_reservation_expires(s: DynStore) {
+    let a = lab(&s, "a").await;
+    let old = reserved(
+        s.reserve_idempotency_key(&a, "POST /v1/fits", "k", "h", NOT_EXPIRED)
+            .await
+            .unwrap(),
+    );
+    // Not yet expired: still in flight.
+    assert!(matches!(
+        s.reserve_idempotency_key(&a, "POST /v1/fits", "k", "h", now_ms() - 60_000)
+            .await
+            .unwrap(),
+        IdempotencyReservation::Existing(_)
+    ));
+    // Another request under the same key never takes it over.
+    assert!(matches!(
+        s.reserve_idempotency_key(&a, "POST /v1/fits", "k", "other", i64::MAX)
+            .await
+            .unwrap(),
+        IdempotencyReservation::Existing(_)
+    ));
+    // Expired: the retry runs.
+    let new = reserved(
+        s.reserve_idempotency_key(&a, "POST /v1/fits", "k", "h", i64::MAX)
+            .await
+            .unwrap(),
+    );
+    assert_ne!(old, new);
+    // The old holder is fenced off.
+    assert!(!s
+        .complete_idempotency_key(&a, "POST /v1/fits", "k", &old, 201, "{\"old\":1}", None)
+        .await
+        .unwrap());
+    s.release_idempotency_key(&a, "POST /v1/fits", "k", &old)
+        .await
+        .unwrap();
+    assert!(s
+        .complete_idempotency_key(&a, "POST /v1/fits", "k", &new, 201, "{\"new\":1}", None)
+        .await
+        .unwrap());
+    match s
+        .reserve_idempotency_key(&a, "POST /v1/fits", "k", "h", i64::MAX)
+        .await
+        .unwrap()
+    {
+        IdempotencyReservation::Existing(rec) => {
+            assert_eq!(rec.response_body.as_deref(), Some("{\"new\":1}"))
+        }
+        o => panic!("{o:?}"),
+    }
 }

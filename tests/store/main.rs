@@ -91,4 +91,5 @@ contract_tests!(
     cancel_queued_running_finished,
     release_requeues,
     idempotency_keys,
+    idempotency_reservation_expires,
 );

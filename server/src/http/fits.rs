@@ -226,6 +226,7 @@ pub async fn create_fit(
                 .await?
                 .filter(|d| d.kind == "trace")
                 .ok_or_else(|| ApiError::not_found("trace"))?;
+            let trace = super::with_result(&st, trace).await?;
             if trace.derived.is_none() {
                 return Err(field(
                     "trace_id",
@@ -239,6 +240,7 @@ pub async fn create_fit(
                     .await?
                     .filter(|d| d.kind == "sticking_limits")
                     .ok_or_else(|| ApiError::not_found("sticking-limits dataset"))?;
+                let d = super::with_result(&st, d).await?;
                 if d.derived.is_none() {
                     return Err(field(
                         "sticking_limits_id",

@@ -52,7 +52,11 @@ impl Stored {
 impl IntoResponse for Stored {
     fn into_response(self) -> Response {
         let is_problem = self.status.is_client_error() || self.status.is_server_error();
-        let mut resp = (self.status, self.body.to_string()).into_response();
+        let mut body = self.body;
+        if is_problem {
+            crate::error::stamp_context(&mut body);
+        }
+        let mut resp = (self.status, body.to_string()).into_response();
         resp.headers_mut().insert(
             header::CONTENT_TYPE,
             HeaderValue::from_static(if is_problem {
@@ -80,11 +84,30 @@ impl From<ApiError> for Stored {
 
 pub const IDEMPOTENCY_KEY: &str = "idempotency-key";
 
+/// The hash an idempotency record keeps of a request: its parts, each
+/// prefixed with its length, through SHA-256.
+pub fn request_hash(request_parts: &[&[u8]]) -> String {
+    let mut h = Sha256::new();
+    for p in request_parts {
+        h.update((p.len() as u64).to_le_bytes());
+        h.update(p);
+    }
+    hex::encode(h.finalize())
+}
+
 /// Runs `f` at most once per (lab, route, `Idempotency-Key`): a retry with
 /// the same key and the same request gets the first response (status, body
 /// and `Location`) again; the same key with a different request is a 422;
 /// a retry while the first is still in flight is a 409. Without the header,
 /// `f` just runs. Server errors are not remembered, so a retry runs again.
+///
+/// A reserved request runs in its own task, so a client that disconnects
+/// does not cut it off: it finishes and its response is stored for the
+/// retry. A reservation left unanswered (the process was killed) expires
+/// after `--idempotency-reservation-s`; a retry after that runs the request
+/// again, and the old reservation, should its request still finish, stores
+/// nothing. So a retry either replays the stored response or runs anew,
+/// never both.
 pub async fn idempotent<F, Fut>(
     state: &AppState,
     lab_id: &str,
@@ -95,7 +118,7 @@ pub async fn idempotent<F, Fut>(
 ) -> Result<Response, ApiError>
 where
     F: FnOnce() -> Fut,
-    Fut: std::future::Future<Output = Result<Stored, ApiError>>,
+    Fut: std::future::Future<Output = Result<Stored, ApiError>> + Send + 'static,
 {
     let Some(key) = headers.get(IDEMPOTENCY_KEY) else {
         return Ok(match f().await {
@@ -112,15 +135,12 @@ where
             ApiError::bad_request("Idempotency-Key must be 1-255 visible ASCII characters")
         })?
         .to_string();
-    let mut h = Sha256::new();
-    for p in request_parts {
-        h.update((p.len() as u64).to_le_bytes());
-        h.update(p);
-    }
-    let hash = hex::encode(h.finalize());
+    let hash = request_hash(request_parts);
+    let expired_before_ms =
+        crate::store::now_ms() - state.config.idempotency_reservation().as_millis() as i64;
     match state
         .store
-        .reserve_idempotency_key(lab_id, route, &key, &hash)
+        .reserve_idempotency_key(lab_id, route, &key, &hash, expired_before_ms)
         .await?
     {
         IdempotencyReservation::Existing(rec) => {
@@ -146,29 +166,47 @@ where
                 .insert("idempotent-replayed", HeaderValue::from_static("true"));
             Ok(resp)
         }
-        IdempotencyReservation::Reserved => {
-            let stored = match f().await {
-                Ok(s) => s,
-                Err(e) => Stored::from(e),
-            };
-            if stored.status.is_server_error() {
-                state
-                    .store
-                    .release_idempotency_key(lab_id, route, &key)
-                    .await?;
-            } else {
-                state
-                    .store
+        IdempotencyReservation::Reserved(token) => {
+            let work = f();
+            let store = state.store.clone();
+            let (lab_id, route) = (lab_id.to_string(), route.to_string());
+            let task = tokio::spawn(async move {
+                let stored = match work.await {
+                    Ok(s) => s,
+                    Err(e) if e.status.is_server_error() => {
+                        // Not remembered: a retry runs again. Kept as an
+                        // error so that its headers (Retry-After) go out.
+                        store
+                            .release_idempotency_key(&lab_id, &route, &key, &token)
+                            .await?;
+                        return Err(e);
+                    }
+                    Err(e) => Stored::from(e),
+                };
+                if stored.status.is_server_error() {
+                    store
+                        .release_idempotency_key(&lab_id, &route, &key, &token)
+                        .await?;
+                } else if !store
                     .complete_idempotency_key(
-                        lab_id,
-                        route,
+                        &lab_id,
+                        &route,
                         &key,
+                        &token,
                         stored.status.as_u16() as i64,
                         &stored.body.to_string(),
                         stored.location.as_deref(),
                     )
-                    .await?;
-            }
+                    .await?
+                {
+                    tracing::warn!(
+                        idempotency_key = %key,
+                        "the reservation expired before the request finished; its response was not stored"
+                    );
+                }
+                Ok::<_, ApiError>(stored)
+            });
+            let stored = task.await.map_err(ApiError::internal)??;
             Ok(stored.into_response())
         }
     }
@@ -188,6 +226,22 @@ pub fn require_csv(headers: &HeaderMap) -> Result<String, ApiError> {
         .trim()
         .to_ascii_lowercase();
     if essence == "text/csv" {
+        // The body is read as UTF-8: a table in any other charset is refused
+        // rather than misread.
+        for param in ct.split(';').skip(1) {
+            if let Some((name, value)) = param.split_once('=') {
+                if name.trim().eq_ignore_ascii_case("charset") {
+                    let value = value.trim().trim_matches('"');
+                    if !(value.eq_ignore_ascii_case("utf-8") || value.eq_ignore_ascii_case("utf8"))
+                    {
+                        return Err(ApiError::unsupported_media_type(format!(
+                            "charset `{}` is not accepted: send the table as UTF-8 (`Content-Type: text/csv; charset=utf-8`)",
+                            crate::error::cut(value, 100)
+                        )));
+                    }
+                }
+            }
+        }
         Ok(ct)
     } else if ct.is_empty() {
         Err(ApiError::unsupported_media_type(
@@ -346,6 +400,68 @@ pub async fn store_upload<T>(
             Ok(outcome)
         }
     }
+}
+
+/// A stored upload with its result. A raw row without one (the process died
+/// between the raw row's commit and its result's) gets it recomputed from
+/// the stored input, here and now, and stored: an upload is never answered
+/// as rejected for want of a result.
+pub async fn with_result(
+    state: &AppState,
+    mut d: crate::store::Dataset,
+) -> Result<crate::store::Dataset, ApiError> {
+    if d.derived.is_some() || d.error.is_some() {
+        return Ok(d);
+    }
+    let outcome = match d.kind.as_str() {
+        "sticking_limits" => {
+            let body = d.raw_body.clone();
+            blocking(move || sticking_limits::derive_from_body(&body).map(|(_, e)| e)).await?
+        }
+        _ => {
+            let rig = lab_rig(state, &d.lab_id, &d.rig_id).await?;
+            let (stored, max_rows) = (d.clone(), state.config.max_rows);
+            blocking(move || traces::rederive(&stored, &rig.defaults, max_rows)).await?
+        }
+    };
+    match outcome {
+        Ok(v) => d.derived = Some(v.to_string()),
+        Err(e) => d.error = Some(serde_json::to_string(&e.problem()).unwrap_or_default()),
+    }
+    tracing::warn!(dataset_id = %d.id, "an upload had no stored result; recomputed it from its input");
+    state
+        .store
+        .set_dataset_result(&d.id, d.derived.as_deref(), d.error.as_deref())
+        .await?;
+    Ok(d)
+}
+
+/// The 422 for a stored upload that was rejected, with the located errors
+/// of its rejection when they were stored.
+pub fn rejected(stored_problem: Option<&str>) -> ApiError {
+    let errors = stored_problem
+        .and_then(|p| serde_json::from_str::<serde_json::Value>(p).ok())
+        .and_then(|p| p.get("errors").cloned())
+        .and_then(|e| serde_json::from_value::<Vec<FieldErrorIn>>(e).ok())
+        .unwrap_or_default()
+        .into_iter()
+        .map(|e| FieldError {
+            line: e.line,
+            column: e.column,
+            message: e.message,
+        })
+        .collect();
+    ApiError::invalid_upload(
+        "this upload was rejected when it arrived; its raw body is kept",
+        errors,
+    )
+}
+
+#[derive(serde::Deserialize)]
+struct FieldErrorIn {
+    line: Option<usize>,
+    column: Option<String>,
+    message: String,
 }
 
 /// Runs CPU work (parsing, analysis) off the async runtime.

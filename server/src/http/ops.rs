@@ -58,9 +58,13 @@ pub async fn readyz(State(state): State<AppState>) -> Result<Json<Ready>, ApiErr
         Ok(false) => Err(ApiError::unavailable(
             "the database is reachable but not fully migrated",
         )),
-        Err(e) => Err(ApiError::unavailable(format!(
-            "the database is not reachable: {e}"
-        ))),
+        Err(e) => {
+            // The database's own words (its name, its host) stay in the log.
+            tracing::error!(error = %e, "readiness: database unavailable");
+            let mut e = ApiError::unavailable("database unavailable");
+            e.retry_after_s = Some(crate::error::RETRY_AFTER_S);
+            Err(e)
+        }
     }
 }
 

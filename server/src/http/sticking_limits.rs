@@ -55,6 +55,13 @@ pub fn derive_estimate(text: &str) -> Result<(usize, serde_json::Value), ApiErro
     Ok((rows.len(), crate::wire::static_friction_to_json(&est)))
 }
 
+/// [`derive_estimate`] of a body as sent (which must be UTF-8).
+pub fn derive_from_body(body: &[u8]) -> Result<(usize, serde_json::Value), ApiError> {
+    let text = crate::wire::csv_text(body)
+        .map_err(|e| ApiError::invalid_upload(e.to_string(), vec![wire_field_error(&e)]))?;
+    derive_estimate(text)
+}
+
 #[utoipa::path(
     post, path = "/v1/rigs/{id}/sticking-limits", tag = "uploads",
     params(
@@ -110,13 +117,7 @@ pub async fn upload(
                 experiment: None,
                 created_at_ms,
             };
-            let derive = blocking(move || match std::str::from_utf8(&body) {
-                Ok(text) => derive_estimate(text),
-                Err(e) => Err(ApiError::invalid_upload(
-                    format!("the body is not UTF-8 text: {e}"),
-                    Vec::new(),
-                )),
-            });
+            let derive = blocking(move || derive_from_body(&body));
             let (rows, estimate) =
                 store_upload(&st, &raw, derive, |(_, estimate)| estimate.to_string()).await??;
             let view = StickingLimitsUploaded {
@@ -157,11 +158,9 @@ pub async fn get_one(
         .await?
         .filter(|d| d.rig_id == rig_id && d.kind == "sticking_limits")
         .ok_or_else(|| ApiError::not_found("sticking-limits dataset"))?;
+    let d = super::with_result(&state, d).await?;
     let Some(derived) = d.derived else {
-        return Err(ApiError::invalid_upload(
-            "this upload was rejected when it arrived; its raw body is kept",
-            Vec::new(),
-        ));
+        return Err(super::rejected(d.error.as_deref()));
     };
     let estimate: serde_json::Value = serde_json::from_str(&derived).unwrap_or_default();
     Ok(axum::Json(StickingLimitsUploaded {

@@ -91,6 +91,58 @@ fn metadata_error(message: String) -> ApiError {
     )
 }
 
+/// Settings that only some controllers take (SPEC §6): the key, and whether
+/// a controller of that law and implementation takes it.
+type Takes = fn(&str, &str) -> bool;
+const CONTROLLER_ONLY: [(&str, Takes); 7] = [
+    ("ki", |law, _| law == "pid"),
+    ("fs_plus_tilde_n", |law, _| law == "compensated"),
+    ("fs_minus_tilde_n", |law, _| law == "compensated"),
+    ("rate_hz", |_, imp| imp == "sampled"),
+    ("position_filter_samples", |_, imp| imp == "sampled"),
+    ("derivative_filter_samples", |_, imp| imp == "sampled"),
+    ("step_s", |_, imp| imp == "continuous"),
+];
+
+/// A document whose controller names its `law` or `implementation` stands
+/// for itself: the rig's defaults fill only what it omits, and only with
+/// settings its controller takes (a rig's sampled PID leaves no `rate_hz`
+/// or `ki` in a continuous or compensated controller). Removes from the
+/// defaults those the document's controller would not take.
+fn drop_defaults_of_other_controllers(doc: &mut serde_json::Value, patch: &serde_json::Value) {
+    let Some(pc) = patch.get("controller").and_then(|c| c.as_object()) else {
+        return;
+    };
+    if !pc.contains_key("law") && !pc.contains_key("implementation") {
+        return;
+    }
+    let named = |k: &str| {
+        pc.get(k)
+            .or_else(|| doc.get("controller").and_then(|c| c.get(k)))
+            .and_then(|v| v.as_str())
+            .unwrap_or("")
+            .to_string()
+    };
+    let (law, imp) = (named("law"), named("implementation"));
+    if let Some(dc) = doc.get_mut("controller").and_then(|c| c.as_object_mut()) {
+        for (key, takes) in CONTROLLER_ONLY {
+            if !takes(&law, &imp) && !pc.contains_key(key) {
+                dc.remove(key);
+            }
+        }
+    }
+    // `quantization.velocity_mps` is for a continuous controller only.
+    let patch_gives_velocity = patch
+        .get("quantization")
+        .and_then(|q| q.get("velocity_mps"))
+        .is_some();
+    if imp != "continuous" && !patch_gives_velocity {
+        if let Some(q) = doc.get_mut("quantization").and_then(|q| q.as_object_mut()) {
+            q.remove("velocity_mps");
+        }
+    }
+}
+
 /// The experiment JSON for an upload: the header merged over the rig's defaults.
 pub fn resolve_experiment(
     defaults: &str,
@@ -103,9 +155,48 @@ pub fn resolve_experiment(
         if !patch.is_object() {
             return Err(metadata_error("expected a JSON object".into()));
         }
+        drop_defaults_of_other_controllers(&mut doc, &patch);
         merge_patch(&mut doc, &patch);
     }
     Ok(doc)
+}
+
+/// The analysis of a trace upload (body as sent, experiment as resolved),
+/// or the 422 problem naming what is wrong: what an upload stores, and what
+/// a raw row whose result is missing gets recomputed from.
+pub fn derive_trace(
+    body: &[u8],
+    experiment: serde_json::Value,
+    max_rows: usize,
+) -> Result<(serde_json::Value, serde_json::Value), ApiError> {
+    let text = crate::wire::csv_text(body)
+        .map_err(|e| ApiError::invalid_upload(e.to_string(), vec![wire_field_error(&e)]))?;
+    let exp_text = experiment.to_string();
+    // Validate the metadata on its own first, so its errors name the header.
+    crate::wire::parse_experiment_json(&exp_text).map_err(|e| {
+        let mut fe = wire_field_error(&e);
+        fe.line = None;
+        ApiError::invalid_upload(
+            format!("Experiment-Metadata (merged over the rig's defaults): {e}"),
+            vec![fe],
+        )
+    })?;
+    crate::pipeline::analyze_trace(text, &exp_text, max_rows)
+        .map(|a| (experiment, a))
+        .map_err(|e| ApiError::invalid_upload(e.to_string(), vec![wire_field_error(&e)]))
+}
+
+/// What a stored trace's result is, recomputed from its stored input.
+pub fn rederive(
+    d: &crate::store::Dataset,
+    rig_defaults: &str,
+    max_rows: usize,
+) -> Result<serde_json::Value, ApiError> {
+    let experiment = match &d.experiment {
+        Some(e) => serde_json::from_str(e).map_err(ApiError::internal)?,
+        None => resolve_experiment(rig_defaults, d.metadata_raw.as_deref())?,
+    };
+    derive_trace(&d.raw_body, experiment, max_rows).map(|(_, analysis)| analysis)
 }
 
 #[utoipa::path(
@@ -140,6 +231,17 @@ pub async fn upload(
     let rig = lab_rig(&state, &auth.lab_id, &rig_id).await?;
     let content_type = require_csv(&headers)?;
     let rows = check_rows(&body, state.config.max_rows)?;
+    if headers.get_all(METADATA_HEADER).iter().nth(1).is_some() {
+        let mut e = ApiError::bad_request(
+            "Experiment-Metadata was sent more than once: send one header with one JSON document",
+        );
+        e.errors = vec![FieldError {
+            line: None,
+            column: Some("Experiment-Metadata".into()),
+            message: "sent more than once".into(),
+        }];
+        return Err(e);
+    }
     let metadata_raw = match headers.get(METADATA_HEADER) {
         Some(v) => Some(
             v.to_str()
@@ -185,35 +287,7 @@ pub async fn upload(
                 match resolved {
                     Err(e) => Err(e),
                     Ok(experiment) => {
-                        let exp_text = experiment.to_string();
-                        blocking(move || {
-                            let text = std::str::from_utf8(&body).map_err(|e| {
-                                ApiError::invalid_upload(
-                                    format!("the body is not UTF-8 text: {e}"),
-                                    Vec::new(),
-                                )
-                            })?;
-                            // Validate the metadata on its own first, so its errors name the header.
-                            crate::wire::parse_experiment_json(&exp_text).map_err(|e| {
-                                let mut fe = wire_field_error(&e);
-                                fe.line = None;
-                                ApiError::invalid_upload(
-                                    format!(
-                                        "Experiment-Metadata (merged over the rig's defaults): {e}"
-                                    ),
-                                    vec![fe],
-                                )
-                            })?;
-                            crate::pipeline::analyze_trace(text, &exp_text, max_rows)
-                                .map(|a| (experiment, a))
-                                .map_err(|e| {
-                                    ApiError::invalid_upload(
-                                        e.to_string(),
-                                        vec![wire_field_error(&e)],
-                                    )
-                                })
-                        })
-                        .await
+                        blocking(move || derive_trace(&body, experiment, max_rows)).await
                     }
                 }
             };
@@ -264,11 +338,9 @@ pub async fn get_one(
         .await?
         .filter(|d| d.rig_id == rig_id && d.kind == "trace")
         .ok_or_else(|| ApiError::not_found("trace"))?;
+    let d = super::with_result(&state, d).await?;
     let Some(derived) = d.derived else {
-        return Err(ApiError::invalid_upload(
-            "this upload was rejected when it arrived; its raw body is kept",
-            Vec::new(),
-        ));
+        return Err(super::rejected(d.error.as_deref()));
     };
     Ok(axum::Json(TraceUploaded {
         id: d.id,

@@ -262,8 +262,10 @@ pub struct IdempotencyRecord {
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum IdempotencyReservation {
-    /// The key is new and now reserved for this request.
-    Reserved,
+    /// The key is new (or its earlier reservation expired unanswered) and is
+    /// now reserved for this request, under this token: only the holder of
+    /// the token can complete or release it.
+    Reserved(String),
     /// The key is known: the first request's record.
     Existing(IdempotencyRecord),
 }
@@ -279,6 +281,8 @@ pub trait Store: Send + Sync + 'static {
     async fn ensure_lab(&self, name: &str) -> StoreResult<Lab>;
     async fn insert_token(&self, lab_id: &str, token_hash: &str) -> StoreResult<()>;
     async fn lab_for_token(&self, token_hash: &str) -> StoreResult<Option<String>>;
+    /// Deletes a token; false if there was none.
+    async fn delete_token(&self, token_hash: &str) -> StoreResult<bool>;
 
     async fn insert_rig(&self, rig: &Rig) -> StoreResult<()>;
     async fn get_rig(&self, lab_id: &str, id: &str) -> StoreResult<Option<Rig>>;
@@ -346,28 +350,38 @@ pub trait Store: Send + Sync + 'static {
     /// A rig's models, oldest first.
     async fn list_models_for_rig(&self, lab_id: &str, rig_id: &str) -> StoreResult<Vec<Model>>;
 
+    /// Reserves `key` for a request. A key already answered, or reserved
+    /// at or after `expired_before_ms`, is `Existing`; a reservation of the
+    /// same request older than that (its request was cut off: a disconnect,
+    /// a crash) is taken over and answered `Reserved` with a new token.
     async fn reserve_idempotency_key(
         &self,
         lab_id: &str,
         route: &str,
         key: &str,
         request_hash: &str,
+        expired_before_ms: i64,
     ) -> StoreResult<IdempotencyReservation>;
+    /// Stores the response of the reservation `token`; false (nothing
+    /// written) when that reservation expired and was taken over.
+    #[allow(clippy::too_many_arguments)]
     async fn complete_idempotency_key(
         &self,
         lab_id: &str,
         route: &str,
         key: &str,
+        token: &str,
         status: i64,
         body: &str,
         location: Option<&str>,
-    ) -> StoreResult<()>;
+    ) -> StoreResult<bool>;
     /// Forgets a reservation whose request failed with a server error, so that a retry can run.
     async fn release_idempotency_key(
         &self,
         lab_id: &str,
         route: &str,
         key: &str,
+        token: &str,
     ) -> StoreResult<()>;
 }
 

@@ -80,6 +80,15 @@ macro_rules! impl_store {
                 Ok(row.map(|r| r.0))
             }
 
+            async fn delete_token(&self, token_hash: &str) -> $crate::store::StoreResult<bool> {
+                let n = sqlx::query("DELETE FROM tokens WHERE token_hash = $1")
+                    .bind(token_hash)
+                    .execute(&self.write)
+                    .await?
+                    .rows_affected();
+                Ok(n == 1)
+            }
+
             async fn insert_rig(&self, rig: &$crate::store::Rig) -> $crate::store::StoreResult<()> {
                 sqlx::query("INSERT INTO rigs (id, lab_id, name, defaults, created_at_ms) VALUES ($1, $2, $3, $4, $5)")
                     .bind(&rig.id)
@@ -384,21 +393,46 @@ macro_rules! impl_store {
                 route: &str,
                 key: &str,
                 request_hash: &str,
+                expired_before_ms: i64,
             ) -> $crate::store::StoreResult<$crate::store::IdempotencyReservation> {
+                let token = $crate::store::new_id();
+                let now = $crate::store::now_ms();
                 let n = sqlx::query(
-                    "INSERT INTO idempotency_keys (lab_id, route, key, request_hash, created_at_ms) VALUES ($1, $2, $3, $4, $5) \
-                     ON CONFLICT (lab_id, route, key) DO NOTHING",
+                    "INSERT INTO idempotency_keys (lab_id, route, key, request_hash, created_at_ms, reservation) \
+                     VALUES ($1, $2, $3, $4, $5, $6) ON CONFLICT (lab_id, route, key) DO NOTHING",
                 )
                 .bind(lab_id)
                 .bind(route)
                 .bind(key)
                 .bind(request_hash)
-                .bind($crate::store::now_ms())
+                .bind(now)
+                .bind(&token)
                 .execute(&self.write)
                 .await?
                 .rows_affected();
                 if n == 1 {
-                    return Ok($crate::store::IdempotencyReservation::Reserved);
+                    return Ok($crate::store::IdempotencyReservation::Reserved(token));
+                }
+                // A reservation of the same request that was never answered
+                // and is past its time: its request was cut off. Take it over
+                // (one statement, so two retries cannot both win).
+                let n = sqlx::query(
+                    "UPDATE idempotency_keys SET reservation = $5, created_at_ms = $6 \
+                     WHERE lab_id = $1 AND route = $2 AND key = $3 AND request_hash = $4 \
+                     AND status_code IS NULL AND created_at_ms < $7",
+                )
+                .bind(lab_id)
+                .bind(route)
+                .bind(key)
+                .bind(request_hash)
+                .bind(&token)
+                .bind(now)
+                .bind(expired_before_ms)
+                .execute(&self.write)
+                .await?
+                .rows_affected();
+                if n == 1 {
+                    return Ok($crate::store::IdempotencyReservation::Reserved(token));
                 }
                 let rec: $crate::store::IdempotencyRecord = sqlx::query_as(
                     "SELECT request_hash, status_code, response_body, location FROM idempotency_keys \
@@ -417,32 +451,39 @@ macro_rules! impl_store {
                 lab_id: &str,
                 route: &str,
                 key: &str,
+                token: &str,
                 status: i64,
                 body: &str,
                 location: Option<&str>,
-            ) -> $crate::store::StoreResult<()> {
-                sqlx::query(
-                    "UPDATE idempotency_keys SET status_code = $4, response_body = $5, location = $6 \
-                     WHERE lab_id = $1 AND route = $2 AND key = $3",
+            ) -> $crate::store::StoreResult<bool> {
+                let n = sqlx::query(
+                    "UPDATE idempotency_keys SET status_code = $5, response_body = $6, location = $7 \
+                     WHERE lab_id = $1 AND route = $2 AND key = $3 AND reservation = $4 AND status_code IS NULL",
                 )
                 .bind(lab_id)
                 .bind(route)
                 .bind(key)
+                .bind(token)
                 .bind(status)
                 .bind(body)
                 .bind(location)
                 .execute(&self.write)
-                .await?;
-                Ok(())
+                .await?
+                .rows_affected();
+                Ok(n == 1)
             }
 
-            async fn release_idempotency_key(&self, lab_id: &str, route: &str, key: &str) -> $crate::store::StoreResult<()> {
-                sqlx::query("DELETE FROM idempotency_keys WHERE lab_id = $1 AND route = $2 AND key = $3 AND status_code IS NULL")
-                    .bind(lab_id)
-                    .bind(route)
-                    .bind(key)
-                    .execute(&self.write)
-                    .await?;
+            async fn release_idempotency_key(&self, lab_id: &str, route: &str, key: &str, token: &str) -> $crate::store::StoreResult<()> {
+                sqlx::query(
+                    "DELETE FROM idempotency_keys WHERE lab_id = $1 AND route = $2 AND key = $3 \
+                     AND reservation = $4 AND status_code IS NULL",
+                )
+                .bind(lab_id)
+                .bind(route)
+                .bind(key)
+                .bind(token)
+                .execute(&self.write)
+                .await?;
                 Ok(())
             }
         }

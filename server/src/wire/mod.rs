@@ -116,6 +116,50 @@ impl WireError {
     }
 }
 
+/// An uploaded CSV body as text: it must be UTF-8. The error names the line
+/// and, past the header, the column of the first byte that is not.
+pub fn csv_text(body: &[u8]) -> Result<&str, WireError> {
+    let e = match std::str::from_utf8(body) {
+        Ok(text) => return Ok(text),
+        Err(e) => e,
+    };
+    let at = e.valid_up_to();
+    let before = &body[..at];
+    let line = before.iter().filter(|&&b| b == b'\n').count() + 1;
+    let line_start = before
+        .iter()
+        .rposition(|&b| b == b'\n')
+        .map_or(0, |i| i + 1);
+    let field = table::field_index(&before[line_start..]);
+    let header_line = table::header_line(body);
+    let column = match header_line {
+        Some((n, names)) if line > n => names.get(field).cloned(),
+        _ => None,
+    };
+    Err(WireError::csv(
+        Some(line),
+        column.as_deref(),
+        format!(
+            "the text is not valid UTF-8 (byte {} of the line); send the table as UTF-8",
+            at - line_start + 1
+        ),
+    ))
+}
+
+/// Cuts a value echoed in an error message to a few hundred bytes, so that
+/// an error about a huge field stays a short sentence.
+pub fn shown(value: &str) -> String {
+    const MAX: usize = 200;
+    if value.len() <= MAX {
+        return format!("{value:?}");
+    }
+    let mut end = MAX;
+    while !value.is_char_boundary(end) {
+        end -= 1;
+    }
+    format!("{:?}... ({} bytes)", &value[..end], value.len())
+}
+
 /// "line 3 (data row 2), column x_low: expected ..." with the parts known.
 fn describe(
     line: Option<usize>,

@@ -184,6 +184,19 @@ fn for_each_record_csv(
         .into_iter()
         .map(|i| i.expect("checked above"))
         .collect();
+    // The csv reader takes an unterminated quote as a field running to the
+    // end of the file, and the error it leads to would not say where the
+    // quote opened; say it here.
+    if let Some((line, field)) = unterminated_quote(text.as_bytes()) {
+        let column = (line > header_line)
+            .then(|| names.get(field).copied())
+            .flatten();
+        return Err(WireError::csv(
+            Some(line),
+            column,
+            "a quoted field is never closed: a `\"` opens it and no `\"` ends it",
+        ));
+    }
     let mut values = vec![0.0; expected.len()];
     let mut rows = 0usize;
     let mut record = csv::StringRecord::new();
@@ -235,6 +248,64 @@ fn for_each_record_csv(
     Ok(rows)
 }
 
+/// The 0-based field a byte of a line is in: the commas before it outside
+/// quotes.
+pub(crate) fn field_index(line_before: &[u8]) -> usize {
+    let mut quoted = false;
+    let mut commas = 0;
+    for &b in line_before {
+        match b {
+            b'"' => quoted = !quoted,
+            b',' if !quoted => commas += 1,
+            _ => {}
+        }
+    }
+    commas
+}
+
+/// The 1-based line of the header (the first non-blank line) and its
+/// column names, trimmed (read lossily: for naming columns in errors).
+pub(crate) fn header_line(body: &[u8]) -> Option<(usize, Vec<String>)> {
+    let body = body.strip_prefix("\u{feff}".as_bytes()).unwrap_or(body);
+    body.split(|&b| b == b'\n')
+        .enumerate()
+        .find(|(_, l)| l.iter().any(|b| !b.is_ascii_whitespace()))
+        .map(|(i, l)| {
+            let names = String::from_utf8_lossy(l)
+                .split(',')
+                .map(|n| n.trim().trim_matches('"').to_string())
+                .collect();
+            (i + 1, names)
+        })
+}
+
+/// Where a quote that never closes opens: its 1-based line and 0-based
+/// field, or `None` when every quote closes.
+fn unterminated_quote(text: &[u8]) -> Option<(usize, usize)> {
+    let mut quoted = false;
+    let (mut line, mut field) = (1usize, 0usize);
+    let mut open_at = (1, 0);
+    for &b in text {
+        match b {
+            b'"' => {
+                if !quoted {
+                    open_at = (line, field);
+                }
+                quoted = !quoted;
+            }
+            b',' if !quoted => field += 1,
+            b'\n' => {
+                line += 1;
+                if !quoted {
+                    field = 0;
+                }
+            }
+            _ => {}
+        }
+    }
+    quoted.then_some(open_at)
+}
+
 /// 1-based line numbers of increasing byte offsets, counted incrementally.
 struct LineCounter<'a> {
     bytes: &'a [u8],
@@ -276,8 +347,11 @@ fn parse_number(field: &str) -> Result<f64, String> {
     }
     match parse_f64(field) {
         Ok(v) if v.is_finite() => Ok(v),
-        Ok(_) => Err(format!("expected a finite number, got {field:?}")),
-        Err(_) => Err(format!("expected a number, got {field:?}")),
+        Ok(_) => Err(format!(
+            "expected a finite number, got {}",
+            super::shown(field)
+        )),
+        Err(_) => Err(format!("expected a number, got {}", super::shown(field))),
     }
 }
 
