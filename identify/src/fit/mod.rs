@@ -36,7 +36,7 @@ use crate::error::{Error, Result};
 use crate::friction::{Direction, Family, FrictionModel};
 use crate::trace::{analyze, AnalysisOptions, Trace, TraceAnalysis};
 
-use objective::{fit_shot, reading_residual, residuals, shot_residuals, sum_sq, Shots, MAX_RESIDUAL};
+use objective::{fit_shot, pass, residuals, shot_residuals, sum_sq, Shots, MAX_RESIDUAL};
 use params::Spec;
 use search::{nelder_mead, Budget};
 use shots::{ix, Measured, ShotStart};
@@ -328,10 +328,10 @@ impl<'a> Objective<'a> {
         let m = &self.measured;
         let mut groups = Vec::new();
         let mut buf = Vec::new();
-        for shot in &m.shots {
-            let f = fit_shot(m, self.exp, model, shot);
+        let (fits, readings) = pass(m, self.exp, model);
+        for (shot, f) in m.shots.iter().zip(&fits) {
             buf.clear();
-            shot_residuals(m, shot, &f, &mut buf);
+            shot_residuals(m, shot, f, &mut buf);
             let chi2 = sum_sq(&buf);
             let (kind, shift) = match shot.start {
                 ShotStart::Known => (ResidualKind::StartUp, None),
@@ -351,17 +351,14 @@ impl<'a> Objective<'a> {
             });
         }
         for d in [Direction::Positive, Direction::Negative] {
-            if let (Some(r), Some(readings)) = (
-                reading_residual(m, self.exp, model, d),
-                m.readings[ix(d)].as_ref(),
-            ) {
+            if let (Some(r), Some(rd)) = (readings[ix(d)], m.readings[ix(d)].as_ref()) {
                 groups.push(ResidualGroup {
                     kind: ResidualKind::Breakaway(d),
                     t_start_s: m.t[0],
                     t_end_s: *m.t.last().expect("a trace has samples"),
                     count: 1,
                     chi2: r * r,
-                    rms: (r * readings.stderr_n).abs(),
+                    rms: (r * rd.stderr_n).abs(),
                     rest_error_m: None,
                     breakaway_shift_s: None,
                 });

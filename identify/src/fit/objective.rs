@@ -250,38 +250,68 @@ pub(crate) fn shot_residuals(m: &Measured, shot: &Shot, f: &ShotFit, out: &mut V
     }
 }
 
+/// Per direction: the sum of (logged force at the aligned breakaway minus
+/// the force the model breaks away at) and the number of shots.
+pub(crate) type ReadingSums = [(f64, usize); 2];
+
+fn add_reading(sums: &mut ReadingSums, exp: &Experiment, model: &FrictionModel, shot: &Shot, tau: f64) {
+    if let (ShotStart::Breakaway { x_m, direction, .. }, Some(u)) = (shot.start, shot.force_at(tau)) {
+        let s = &mut sums[ix(direction)];
+        s.0 += u - breakaway_force_n(model, exp, x_m, direction);
+        s.1 += 1;
+    }
+}
+
 /// The breakaway readings' residual of direction `d` (in standard errors):
-/// their mean against what the model's level makes the rig read.
-pub(crate) fn reading_residual(m: &Measured, exp: &Experiment, model: &FrictionModel, d: Direction) -> Option<f64> {
+/// their mean against the force at which the model breaks away. Each
+/// reading is the logged force at the instant the aligned simulation breaks
+/// away, so a creeping breakaway is read where its shape says it began,
+/// not where the log first shows motion.
+pub(crate) fn reading_residual(m: &Measured, sums: &ReadingSums, d: Direction) -> Option<f64> {
     let r = m.readings[ix(d)].as_ref()?;
-    let predicted = r
-        .sticks
-        .iter()
-        .map(|&(x, _)| breakaway_force_n(model, exp, x, d))
-        .sum::<f64>()
-        / r.sticks.len() as f64;
-    Some(((r.mean_n() - predicted) / r.stderr_n).clamp(-MAX_RESIDUAL, MAX_RESIDUAL))
+    let (sum, n) = sums[ix(d)];
+    (n > 0).then(|| ((sum / n as f64) / r.stderr_n).clamp(-MAX_RESIDUAL, MAX_RESIDUAL))
+}
+
+/// Whether `which` takes `shot`.
+fn takes(which: Shots, shot: &Shot) -> bool {
+    match (which, shot.direction()) {
+        (Shots::All, _) => true,
+        (Shots::Breaking(d), Some(s)) => d == s,
+        (Shots::Breaking(_), None) => false,
+    }
 }
 
 /// All residuals of `model` for the shots selected.
 pub(crate) fn residuals(m: &Measured, exp: &Experiment, model: &FrictionModel, which: Shots) -> Vec<f64> {
     let mut out = Vec::with_capacity(m.x.len().min(1 << 20));
-    for shot in &m.shots {
-        let take = match (which, shot.direction()) {
-            (Shots::All, _) | (_, None) => true,
-            (Shots::Breaking(d), Some(s)) => d == s,
-        };
-        if take {
-            let f = fit_shot(m, exp, model, shot);
-            shot_residuals(m, shot, &f, &mut out);
-        }
+    let mut sums: ReadingSums = [(0.0, 0); 2];
+    for shot in m.shots.iter().filter(|s| takes(which, s)) {
+        let f = fit_shot(m, exp, model, shot);
+        shot_residuals(m, shot, &f, &mut out);
+        add_reading(&mut sums, exp, model, shot, f.tau_s);
     }
     for d in [Direction::Positive, Direction::Negative] {
-        if matches!(which, Shots::All) || which == Shots::Breaking(d) {
-            out.extend(reading_residual(m, exp, model, d));
-        }
+        out.extend(reading_residual(m, &sums, d));
     }
     out
+}
+
+/// Every shot's fit and the readings' residuals: what an evaluation
+/// reports, part by part.
+pub(crate) fn pass(m: &Measured, exp: &Experiment, model: &FrictionModel) -> (Vec<ShotFit>, [Option<f64>; 2]) {
+    let mut sums: ReadingSums = [(0.0, 0); 2];
+    let fits: Vec<ShotFit> = m
+        .shots
+        .iter()
+        .map(|shot| {
+            let f = fit_shot(m, exp, model, shot);
+            add_reading(&mut sums, exp, model, shot, f.tau_s);
+            f
+        })
+        .collect();
+    let r = [Direction::Positive, Direction::Negative].map(|d| reading_residual(m, &sums, d));
+    (fits, r)
 }
 
 pub(crate) fn sum_sq(r: &[f64]) -> f64 {
@@ -320,6 +350,7 @@ mod tests {
             mid_x_m: 0.0,
             rest_x_m: 0.005,
             departure_s: 0.0,
+            force_ramp: None,
         };
         let p = simulate_shot(&m, &exp, &shot, 3.0);
         // Moving within the first two periods: the start force is beyond Fs+.

@@ -44,6 +44,16 @@ pub(crate) struct Shot {
     pub rest_x_m: f64,
     /// Estimated breakaway time on the trace's clock.
     pub departure_s: f64,
+    /// The logged force's ramp over the end of the stick, `(t_ref, u_ref,
+    /// slope)`: the force at any instant near the breakaway.
+    pub force_ramp: Option<(f64, f64, f64)>,
+}
+
+impl Shot {
+    /// The logged force at time `t_s` near the breakaway, along its ramp.
+    pub(crate) fn force_at(&self, t_s: f64) -> Option<f64> {
+        self.force_ramp.map(|(t0, u0, k)| u0 + k * (t_s - t0))
+    }
 }
 
 impl Shot {
@@ -130,6 +140,7 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
                 mid_x_m: mid_x,
                 rest_x_m: s.x_m,
                 departure_s: 0.0,
+                force_ramp: None,
             });
             from_stick = k;
         }
@@ -157,8 +168,9 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
         }
         // The window opens well before the last sample read as at rest:
         // with a noisy log the rest tolerance spans a quantum or more, and
-        // the slip has started a few samples before it is left.
-        let lead = (0.2f64).max(2.0 * a.log_interval_s);
+        // a slip that starts by creeping (a slow exponential drop) has been
+        // moving for a good part of a second before it is seen to leave.
+        let lead = (0.6f64).max(4.0 * a.log_interval_s);
         let first = (s.start_index..=s.end_index)
             .find(|&k| t[k] >= t[s.end_index] - lead)
             .unwrap_or(s.start_index);
@@ -180,6 +192,7 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
             mid_x_m: mid_x,
             rest_x_m: next.x_m,
             departure_s: s.end_s,
+            force_ramp: ramp(t, trace.u_n(), first, s.end_index),
         });
     }
 
@@ -191,6 +204,27 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
         shots,
         readings,
     }
+}
+
+/// Least-squares line through the logged force over samples `a..=b`.
+fn ramp(t: &[f64], u: &[f64], a: usize, b: usize) -> Option<(f64, f64, f64)> {
+    let n = (b + 1).saturating_sub(a);
+    if n < 2 {
+        return None;
+    }
+    let t0 = t[b];
+    let (mut st, mut su, mut stt, mut stu) = (0.0, 0.0, 0.0, 0.0);
+    for k in a..=b {
+        let dt = t[k] - t0;
+        st += dt;
+        su += u[k];
+        stt += dt * dt;
+        stu += dt * u[k];
+    }
+    let nf = n as f64;
+    let den = nf * stt - st * st;
+    let slope = if den > 0.0 { (nf * stu - st * su) / den } else { 0.0 };
+    Some((t0, (su - slope * st) / nf, slope))
 }
 
 /// Breakaway readings of the level of direction `d` (from sticks on the
