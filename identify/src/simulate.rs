@@ -126,7 +126,14 @@ impl ControllerState {
                 self.integ += e * self.period;
                 (e, de)
             } else {
+                // The first sample runs the same update from the state the
+                // program sets before the clock starts (e = x_d - x_meas(0),
+                // de = 0, I = 0; App. B, RUNLSF, SPEC §3): the filters keep
+                // e and de (written out, so no filter rounding enters), and
+                // the integral already takes its first rectangle,
+                // I_0 = e_0 T, so u_0 = Kp e_0 + Ki e_0 T.
                 self.started = true;
+                self.integ += raw * self.period;
                 (raw, 0.0)
             }
         } else {
@@ -558,6 +565,53 @@ mod tests {
             u.push(s.u_n);
         }
         (u, skipped)
+    }
+
+    /// SPEC §3: the sampled controller's first sample already integrates,
+    /// `u_0 = Kp e_0 + Ki e_0 T` (RUNLSF computes `IEN = IEO + EN*PER`
+    /// before `VOLT`): for Kp = 25, Ki = 35, x0 = 0.2 m at 200 Hz the
+    /// standing offset is `Ki e_0 T = -0.035 N`.
+    #[test]
+    fn the_first_sample_integrates() {
+        use crate::controller::{ControllerConfig, Gains, Quantization, Rounding};
+        let sampled = Implementation::Sampled {
+            rate_hz: 200.0,
+            position_filter_samples: 0.0,
+            derivative_filter_samples: 0.0,
+        };
+        let (kp, ki, t) = (25.0, 35.0, 0.005);
+        let exact = Quantization::NONE;
+        let exp = |q: Quantization| {
+            Experiment::new(
+                1.375,
+                ControllerConfig::new(Law::Pid, Gains { kp, kd: 0.5, ki }, sampled, None).unwrap(),
+                q,
+                Some(InitialState {
+                    x_m: 0.2,
+                    v_mps: 0.0,
+                }),
+            )
+            .unwrap()
+        };
+        let model = FrictionModel::coulomb(1.744, -1.439, 4.0, 3.0, 0.0).unwrap();
+        let mut sim = Simulator::new(&model, &exp(exact));
+        let s = sim.step(&mut |_| {});
+        let e0 = -0.2;
+        assert_eq!(s.u_n, kp * e0 + ki * (e0 * t));
+        assert!((s.u_n - (-5.0 - 0.035)).abs() < 1e-12, "{}", s.u_n);
+        assert_eq!(sim.controller().integral(), e0 * t);
+        // The rig's quantized reading and truncating D/A: the reading's
+        // error integrates, then the output is floored.
+        let rig = exp(Quantization::RIG);
+        let mut sim = Simulator::new(&model, &rig);
+        let s = sim.step(&mut |_| {});
+        let e0 = -quantize_nearest(Quantization::RIG.position_m, 0.2);
+        let want = quantize_output(
+            Quantization::RIG.force_n,
+            kp * e0 + 0.5 * 0.0 + ki * (e0 * t),
+            Rounding::Floor,
+        );
+        assert_eq!(s.u_n, want);
     }
 
     /// `simulate` (which skips held periods) records what stepping records.

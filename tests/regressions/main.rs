@@ -104,7 +104,10 @@ fn a_creeping_departure_keeps_its_stick_and_dwell() {
     }
 }
 
-/// The first overshoot turns at x = -0.208 m without resting: the force
+/// The first overshoot turns at x = -0.210 m without resting (-0.208 m
+/// before the first sample integrated, SPEC §3: its standing Ki e_0 T =
+/// -0.06 N drives the overshoot about 0.06 N / Kp = 3 mm further, less what
+/// the damping takes): the force
 /// there (2.8 N) already exceeds Fs+. Quantization makes the turn a plateau
 /// of three or four samples, and once its apparent dwell crossed three
 /// logging intervals it was read as a breakaway at 2.8 N: a 60 % reading of
@@ -118,7 +121,7 @@ fn a_turn_is_never_read_as_a_breakaway() {
         let turn = a
             .sticks
             .iter()
-            .find(|s| (s.x_m + 0.208).abs() < 0.002)
+            .find(|s| (s.x_m + 0.210).abs() < 0.002)
             .expect("the overshoot's turn is a plateau of the log");
         assert_eq!(
             turn.breakaway_force_n, None,
