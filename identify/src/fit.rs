@@ -353,7 +353,8 @@ fn spec_for(family: Family, levels: &StaticLevels, a: &TraceAnalysis, b_max: f64
                 step: 0.7,
             });
         }
-        Family::Exponential => {
+        // replaced by the new fit
+        Family::Exponential | Family::General => {
             params.push(Param {
                 kind: Kind::DropFrac(P),
                 name: "slip_plus.df_n",

@@ -30,7 +30,8 @@ impl Direction {
     }
 }
 
-/// The three classes of slipping force of §2.4 (all with viscous damping).
+/// The three classes of slipping force of §2.4 (all with viscous damping),
+/// and the general form of eq. 4.9 that combines the last two.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Family {
     /// eq. 2.12: `F_o = Fs`, no drop.
@@ -39,37 +40,58 @@ pub enum Family {
     Stiction,
     /// eq. 2.14: `F_o = Fs`, a continuous drop `dF` over the velocity scale `v_o`.
     Exponential,
+    /// eq. 4.9 with every parameter free: `|F_o| <= |Fs|` and a drop `dF`
+    /// together (a jump at breakaway followed by a Stribeck-like fall).
+    /// Class U whenever either drop is there (SPEC §2).
+    General,
 }
 
 impl Family {
-    pub const ALL: [Family; 3] = [Family::Coulomb, Family::Stiction, Family::Exponential];
+    pub const ALL: [Family; 4] = [
+        Family::Coulomb,
+        Family::Stiction,
+        Family::Exponential,
+        Family::General,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
             Family::Coulomb => "coulomb",
             Family::Stiction => "stiction",
             Family::Exponential => "exponential",
+            Family::General => "general",
         }
     }
 
-    /// Parses `coulomb`, `stiction` or `exponential`.
+    /// Parses `coulomb`, `stiction`, `exponential` or `general`.
     pub fn parse(s: &str) -> Result<Family> {
         match s {
             "coulomb" => Ok(Family::Coulomb),
             "stiction" => Ok(Family::Stiction),
             "exponential" => Ok(Family::Exponential),
+            "general" => Ok(Family::General),
             other => Err(Error::param(
                 "family",
-                "one of coulomb, stiction, exponential",
+                "one of coulomb, stiction, exponential, general",
                 other,
             )),
         }
     }
 
-    /// Whether the family's motion between events has a closed form
-    /// (piecewise-linear slipping force).
+    /// Whether the family is in class U (eq. 4.10) as a family: stiction,
+    /// exponential and general are, coulomb is not (SPEC §2). A single model
+    /// is tested by its curves, [`FrictionModel::class_u`] (a general model
+    /// without either drop is Coulomb's curve and is not in U).
+    pub fn in_class_u(self) -> bool {
+        !matches!(self, Family::Coulomb)
+    }
+
+    /// Whether every model of the family moves between events in closed
+    /// form (piecewise-linear slipping force). A general model may have no
+    /// drop, but need not: the plant decides per curve
+    /// ([`SlipCurve::is_linear`]), never by the family.
     pub fn is_linear(self) -> bool {
-        !matches!(self, Family::Exponential)
+        matches!(self, Family::Coulomb | Family::Stiction)
     }
 }
 
@@ -211,7 +233,8 @@ impl FrictionModel {
     /// - `|f0| <= |Fs|` per direction (§2.2: the slipping force near zero
     ///   velocity does not exceed the static level);
     /// - coulomb: `f0 = Fs`, `df = 0`; stiction: `|f0| < |Fs|`, `df = 0`;
-    ///   exponential: `f0 = Fs`, `df != 0`.
+    ///   exponential: `f0 = Fs`, `df != 0`; general: `|f0| <= |Fs|` and any
+    ///   drop the curve's own checks allow (`df` may be 0; eq. 4.9 free).
     pub fn new(
         family: Family,
         fs_plus_n: f64,
@@ -292,6 +315,9 @@ impl FrictionModel {
                         ));
                     }
                 }
+                // Everything is free: |f0| <= |Fs| is checked above, the
+                // signs and |df| <= |f0| by the curve.
+                Family::General => {}
             }
         }
         // Pin f0 exactly to Fs where the family says so, so that rounding in
@@ -301,6 +327,16 @@ impl FrictionModel {
         if matches!(family, Family::Coulomb | Family::Exponential) {
             slip_plus.f0_n = fs_plus_n;
             slip_minus.f0_n = fs_minus_n;
+        }
+        // A general level within the tolerance above Fs is Fs: `|f0| <= |Fs|`
+        // holds exactly, so the curve never starts above the static level.
+        if family == Family::General {
+            if slip_plus.f0_n > fs_plus_n {
+                slip_plus.f0_n = fs_plus_n;
+            }
+            if slip_minus.f0_n < fs_minus_n {
+                slip_minus.f0_n = fs_minus_n;
+            }
         }
         Ok(FrictionModel {
             family,
@@ -349,6 +385,46 @@ impl FrictionModel {
             alpha_mps,
             SlipCurve::new(Direction::Positive, fk_plus_n, 0.0, 0.0, b_plus)?,
             SlipCurve::new(Direction::Negative, fk_minus_n, 0.0, 0.0, b_minus)?,
+        )
+    }
+
+    /// General (eq. 4.9, every parameter free): slipping levels `f0` with
+    /// `|f0| <= |Fs|`, drops `df`, velocity constants `v0` (all signed per
+    /// direction) and viscous slopes `b`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn general(
+        fs_plus_n: f64,
+        fs_minus_n: f64,
+        f0_plus_n: f64,
+        f0_minus_n: f64,
+        df_plus_n: f64,
+        df_minus_n: f64,
+        v0_plus_mps: f64,
+        v0_minus_mps: f64,
+        b_plus: f64,
+        b_minus: f64,
+        alpha_mps: f64,
+    ) -> Result<Self> {
+        check_static(fs_plus_n, fs_minus_n, alpha_mps)?;
+        Self::new(
+            Family::General,
+            fs_plus_n,
+            fs_minus_n,
+            alpha_mps,
+            SlipCurve::new(
+                Direction::Positive,
+                f0_plus_n,
+                df_plus_n,
+                v0_plus_mps,
+                b_plus,
+            )?,
+            SlipCurve::new(
+                Direction::Negative,
+                f0_minus_n,
+                df_minus_n,
+                v0_minus_mps,
+                b_minus,
+            )?,
         )
     }
 
@@ -574,6 +650,59 @@ mod tests {
         let flat =
             FrictionModel::exponential(4.0, -4.0, 0.01, -0.01, 1.0, -1.0, 1.0, 1.0, 0.0).unwrap();
         assert!(!flat.in_class_u());
+    }
+
+    #[test]
+    fn the_general_family() {
+        assert_eq!(Family::ALL.len(), 4);
+        for f in Family::ALL {
+            assert_eq!(Family::parse(f.name()).unwrap(), f);
+        }
+        assert!(!Family::General.is_linear() && Family::General.in_class_u());
+        assert!(!Family::Coulomb.in_class_u());
+        // A jump at breakaway and a drop together.
+        let g = FrictionModel::general(
+            1.744, -1.439, 1.3, -1.07, 0.43, -0.35, 0.1, -0.1, 0.5, 0.5, 0.01,
+        )
+        .unwrap();
+        assert_eq!(g.family(), Family::General);
+        assert!(g.class_u().plus && g.class_u().minus);
+        assert!((g.slip_plus().kinetic_level_n() - 0.87).abs() < 1e-12);
+        // Either part alone is allowed, and none: then it is Coulomb's curve
+        // and not in U.
+        let jump = FrictionModel::general(1.7, -1.4, 1.5, -1.2, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0);
+        assert!(jump.unwrap().in_class_u());
+        let drop =
+            FrictionModel::general(1.7, -1.4, 1.7, -1.4, 0.3, -0.2, 0.02, -0.03, 1.0, 1.0, 0.0);
+        assert!(drop.unwrap().in_class_u());
+        let flat = FrictionModel::general(1.7, -1.4, 1.7, -1.4, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0);
+        assert!(!flat.unwrap().in_class_u());
+        // |f0| <= |Fs|, named; a level a rounding above Fs is Fs.
+        let e = FrictionModel::general(1.7, -1.4, 1.8, -1.2, 0.1, 0.0, 0.1, 0.0, 1.0, 1.0, 0.0)
+            .unwrap_err();
+        assert!(e.to_string().contains("slip_plus.f0_n"), "{e}");
+        let e = FrictionModel::general(1.7, -1.4, 1.5, -1.2, 0.1, -0.1, 0.1, 0.0, 1.0, 1.0, 0.0)
+            .unwrap_err();
+        assert!(e.to_string().contains("slip_minus.v0_mps"), "{e}");
+        let near = FrictionModel::general(
+            1.7,
+            -1.4,
+            1.7 * (1.0 + 1e-12),
+            -1.4 * (1.0 + 1e-12),
+            0.1,
+            -0.1,
+            0.1,
+            -0.1,
+            1.0,
+            1.0,
+            0.0,
+        )
+        .unwrap();
+        assert_eq!((near.slip_plus().f0_n, near.slip_minus().f0_n), (1.7, -1.4));
+        assert!(Family::parse("viscous")
+            .unwrap_err()
+            .to_string()
+            .contains("general"));
     }
 
     #[test]

@@ -400,17 +400,15 @@ pub fn analyze(trace: &Trace, options: &AnalysisOptions) -> TraceAnalysis {
 
     let (motion, amplitude_pp_m) = classify(&sticks, rest_tol, &mut notes);
     let possible_families = match motion {
-        Motion::LimitCycle => vec![Family::Stiction, Family::Exponential],
+        Motion::LimitCycle => Family::ALL.into_iter().filter(|f| f.in_class_u()).collect(),
         Motion::Converging => {
             notes.push(
                 "converging jumps are what Coulomb friction gives under PID (§4.2); a class-U model still approaching a smaller cycle is not excluded"
                     .into(),
             );
-            vec![Family::Coulomb, Family::Stiction, Family::Exponential]
+            Family::ALL.to_vec()
         }
-        Motion::Settled | Motion::Undetermined => {
-            vec![Family::Coulomb, Family::Stiction, Family::Exponential]
-        }
+        Motion::Settled | Motion::Undetermined => Family::ALL.to_vec(),
     };
     if motion == Motion::LimitCycle {
         notes.push("a sustained limit cycle under PID needs a slipping force in class U (eq. 4.10): not Coulomb".into());

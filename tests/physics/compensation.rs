@@ -36,6 +36,13 @@ fn models_5_2_to_5_4() -> Vec<(String, FrictionModel)> {
             "Table 5.4 exponential".into(),
             FrictionModel::exponential(4.2, -4.0, 2.1, -2.0, 0.1, -0.1, 0.5, 0.5, 0.01).unwrap(),
         ),
+        // Not in the dissertation: the general family (a jump to 3.2 / -3.0 N
+        // at breakaway, then a fall to the same kinetic levels), class U too.
+        (
+            "general, beside Tables 5.3-5.4".into(),
+            FrictionModel::general(4.2, -4.0, 3.2, -3.0, 1.1, -1.0, 0.1, -0.1, 0.5, 0.5, 0.01)
+                .unwrap(),
+        ),
     ]
 }
 

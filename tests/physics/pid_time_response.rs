@@ -143,6 +143,22 @@ fn exponential_settles_into_a_stable_limit_cycle() {
     eprintln!("Table 4.4: limit cycle {a:.5} m peak to peak, period {p:.3} s");
 }
 
+/// The general family (eq. 4.9 with every parameter free): a jump at
+/// breakaway to a level between Table 4.3's kinetic level and Fs, then a
+/// Stribeck fall to about Table 4.3's kinetic level. It is in class U, so
+/// under Table 4.1's PID it settles into a limit cycle like stiction and
+/// exponential.
+#[test]
+fn general_settles_into_a_stable_limit_cycle() {
+    let m = FrictionModel::general(
+        1.744, -1.439, 1.3, -1.07, 0.43, -0.35, 0.1, -0.1, 0.5, 0.5, 0.01,
+    )
+    .unwrap();
+    assert!(m.in_class_u());
+    let (a, p) = assert_limit_cycle("general", &m);
+    eprintln!("general: limit cycle {a:.5} m peak to peak, period {p:.3} s");
+}
+
 /// Tables 4.10 + 4.11 on the rig: sampled 200 Hz, rig resolutions, floor
 /// rounding, ±7.6 N, x0 = 0.3.
 fn rig_cycle(alpha: f64, secs: f64) -> (f64, f64, f64, f64) {

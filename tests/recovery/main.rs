@@ -248,10 +248,10 @@ fn assert_estimates(truth: &FrictionModel, (rep, rp, rm): &Recovered) {
 }
 
 /// A class-U family: a stiction drop and an exponential one with a small
-/// v_o look alike.
+/// v_o look alike, and the general family holds both.
 fn assert_class_u(rep: &identify::fit::FitReport) {
     assert!(
-        matches!(rep.family, Family::Exponential | Family::Stiction),
+        rep.family.in_class_u(),
         "class U expected, got {}",
         rep.family.name()
     );

@@ -14,6 +14,7 @@ pub enum FamilyDto {
     Coulomb,
     Stiction,
     Exponential,
+    General,
 }
 
 impl From<FamilyDto> for Family {
@@ -22,6 +23,7 @@ impl From<FamilyDto> for Family {
             FamilyDto::Coulomb => Family::Coulomb,
             FamilyDto::Stiction => Family::Stiction,
             FamilyDto::Exponential => Family::Exponential,
+            FamilyDto::General => Family::General,
         }
     }
 }
@@ -32,6 +34,7 @@ impl From<Family> for FamilyDto {
             Family::Coulomb => FamilyDto::Coulomb,
             Family::Stiction => FamilyDto::Stiction,
             Family::Exponential => FamilyDto::Exponential,
+            Family::General => FamilyDto::General,
         }
     }
 }
