@@ -20,11 +20,11 @@ fn rig(initial: bool) -> Experiment {
 fn benches(c: &mut Criterion) {
     let truth = FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0).unwrap();
     let log = LoggerOptions {
-        duration_s: 240.0,
-        log_hz: 100.0,
         noise_m: 5e-5,
+        controller_noise_m: 7.5e-5,
         skip_s: 30.0,
         seed: 11,
+        ..LoggerOptions::new(240.0, 100.0)
     };
     let trace = rig_trace(&truth, &rig(true), &log).unwrap();
     let exp = rig(false);

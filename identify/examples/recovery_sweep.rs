@@ -64,11 +64,11 @@ fn main() {
             &truth,
             &exp,
             &LoggerOptions {
-                duration_s: 240.0,
-                log_hz,
                 noise_m: 5e-5,
+                controller_noise_m: 7.5e-5,
                 skip_s,
                 seed,
+                ..LoggerOptions::new(240.0, log_hz)
             },
         )
         .expect("valid logger options");

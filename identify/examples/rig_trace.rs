@@ -14,11 +14,11 @@ fn main() {
         FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0).expect("valid model");
     let exp = Experiment::table_4_10();
     let opts = LoggerOptions {
-        duration_s,
-        log_hz,
         noise_m: 5e-5,
+        controller_noise_m: 7.5e-5,
         skip_s: 30.0,
         seed: 7,
+        ..LoggerOptions::new(duration_s, log_hz)
     };
     let tr = rig_trace(&model, &exp, &opts).expect("valid logger options");
     println!("t,x,u");

@@ -11,6 +11,9 @@ use crate::controller::{
 use crate::error::{Error, Result};
 use crate::friction::{Direction, FrictionModel};
 use crate::plant::{Mode, Plant, PlantState, Transition};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
 
 /// A located event of the motion.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -233,6 +236,15 @@ pub struct Sample {
     pub stuck: bool,
 }
 
+/// The A/D noise of the controller's own position reading (SPEC §3):
+/// Gaussian, added to the true position before the reading is quantized,
+/// one draw per controller sample, from a seeded generator.
+#[derive(Debug, Clone)]
+struct ReadingNoise {
+    rng: ChaCha8Rng,
+    normal: Normal<f64>,
+}
+
 /// Steps plant and controller one period at a time.
 #[derive(Debug, Clone)]
 pub struct Simulator {
@@ -242,6 +254,7 @@ pub struct Simulator {
     t_s: f64,
     period: f64,
     step: u64,
+    noise: Option<ReadingNoise>,
 }
 
 impl Simulator {
@@ -266,7 +279,34 @@ impl Simulator {
             t_s: 0.0,
             period,
             step: 0,
+            noise: None,
         }
+    }
+
+    /// Makes the controller read the position through Gaussian A/D noise of
+    /// `rms_m` (m, one sigma), added before the reading is quantized, drawn
+    /// once per controller sample from a ChaCha8 generator seeded with
+    /// `seed` (SPEC §3: a real rig acts on its noisy reading). `rms_m = 0`
+    /// turns it off. Only the controller's reading is noisy: the plant and
+    /// the recorded samples keep the true position.
+    pub fn set_controller_noise(&mut self, rms_m: f64, seed: u64) -> Result<()> {
+        if !(rms_m >= 0.0 && rms_m.is_finite()) {
+            return Err(Error::param("controller_noise_m", ">= 0", rms_m));
+        }
+        self.noise = if rms_m > 0.0 {
+            Some(ReadingNoise {
+                rng: ChaCha8Rng::seed_from_u64(seed),
+                normal: Normal::new(0.0, rms_m).expect("sigma is positive and finite"),
+            })
+        } else {
+            None
+        };
+        Ok(())
+    }
+
+    /// Whether the controller reads the position through noise.
+    pub fn has_controller_noise(&self) -> bool {
+        self.noise.is_some()
     }
 
     /// Starts at rest at `x_m` under a controller that is applying `u_n`
@@ -301,7 +341,11 @@ impl Simulator {
     /// sample at the start of the period (state before, force applied).
     #[inline]
     pub fn step(&mut self, on_event: &mut impl FnMut(Event)) -> Sample {
-        let u = self.controller.update(self.state.x_m, self.state.v_mps);
+        let x_read = match &mut self.noise {
+            None => self.state.x_m,
+            Some(n) => self.state.x_m + n.normal.sample(&mut n.rng),
+        };
+        let u = self.controller.update(x_read, self.state.v_mps);
         let sample = Sample {
             t_s: self.t_s,
             x_m: self.state.x_m,
@@ -340,7 +384,8 @@ impl Simulator {
     /// to `on_period`, which can ask for its force. Bit for bit the same as
     /// [`Simulator::step`] over those periods, with no events (none
     /// happen). Returns the number of periods skipped: 0 if the mass is not
-    /// held at rest or the controller is still settling.
+    /// held at rest or the controller is still settling, and always 0 when
+    /// the controller reads through noise (its reading is not constant).
     ///
     /// On the rig's limit cycles the mass is stuck for most of each cycle,
     /// which is where a fit spends its simulator time.
@@ -349,7 +394,8 @@ impl Simulator {
         // In the band under a holding force the plant keeps x and v (v may
         // sit at the Karnopp band's edge), so the controller sees the same
         // reading every period.
-        if self.state.mode != Mode::Band
+        if self.noise.is_some()
+            || self.state.mode != Mode::Band
             || !self.controller.settled_at(self.state.x_m, self.state.v_mps)
         {
             return 0;
@@ -612,6 +658,34 @@ mod tests {
             Rounding::Floor,
         );
         assert_eq!(s.u_n, want);
+    }
+
+    /// With controller noise the reading flickers, so nothing is skipped;
+    /// `simulate` then steps every period and still records what stepping
+    /// records, draw for draw.
+    #[test]
+    fn a_noisy_reading_is_never_skipped() {
+        let exp = Experiment::table_4_10();
+        let model = FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0).unwrap();
+        let mut sim = Simulator::new(&model, &exp);
+        sim.set_controller_noise(1e-4, 3).unwrap();
+        assert!(sim.has_controller_noise());
+        let mut stepped = sim.clone();
+        let (mut held_tried, mut i) = (0, 0);
+        while i < 20_000 {
+            let s = sim.step(&mut |_| {});
+            if s.stuck {
+                held_tried += 1;
+                assert_eq!(sim.skip_stuck(1000, &mut |_| {}), 0);
+            }
+            let r = stepped.step(&mut |_| {});
+            assert_eq!(s, r);
+            i += 1;
+        }
+        assert!(held_tried > 1000, "the mass should stick: {held_tried}");
+        assert!(sim.set_controller_noise(-1.0, 0).is_err());
+        sim.set_controller_noise(0.0, 0).unwrap();
+        assert!(!sim.has_controller_noise());
     }
 
     /// `simulate` (which skips held periods) records what stepping records.

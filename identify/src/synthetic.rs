@@ -12,21 +12,50 @@ use crate::friction::FrictionModel;
 use crate::simulate::Simulator;
 use crate::trace::Trace;
 
-/// How the synthetic logger records.
+/// How the synthetic logger records, and how noisy the rig's reading is.
+///
+/// Build it with [`LoggerOptions::new`] and set what differs:
+/// `LoggerOptions { noise_m: 1e-4, ..LoggerOptions::new(120.0, 200.0) }`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LoggerOptions {
     pub duration_s: f64,
     pub log_hz: f64,
-    /// Gaussian sensor noise added before quantization (m, one sigma).
+    /// The logger's Gaussian sensor noise, added before its quantization
+    /// (m, one sigma).
     pub noise_m: f64,
+    /// The controller's own A/D noise (m, one sigma): the rig acts on a
+    /// noisy reading (SPEC §3). Independent of the logger's: its own size
+    /// and its own draws (a generator seeded from `seed` apart from the
+    /// logger's).
+    pub controller_noise_m: f64,
     /// Record from this time on (a trace that starts on the cycle).
     pub skip_s: f64,
     pub seed: u64,
 }
 
-/// Simulates the rig and logs `t, x, u` at `log_hz` with the experiment's
-/// position quantization and the given noise. The logged force is the one
-/// being applied (already quantized by the D/A).
+impl LoggerOptions {
+    /// `duration_s` of logging at `log_hz`, from t = 0, without either
+    /// noise, seed 0.
+    pub fn new(duration_s: f64, log_hz: f64) -> Self {
+        LoggerOptions {
+            duration_s,
+            log_hz,
+            noise_m: 0.0,
+            controller_noise_m: 0.0,
+            skip_s: 0.0,
+            seed: 0,
+        }
+    }
+}
+
+/// Mixed into the seed of the controller's noise, so that its draws are
+/// independent of the logger's.
+const CONTROLLER_NOISE_STREAM: u64 = 0x9e37_79b9_7f4a_7c15;
+
+/// Simulates the rig, its controller reading the position through
+/// `controller_noise_m` of noise, and logs `t, x, u` at `log_hz` with the
+/// experiment's position quantization and the logger's own `noise_m`. The
+/// logged force is the one being applied (already quantized by the D/A).
 pub fn rig_trace(model: &FrictionModel, exp: &Experiment, opts: &LoggerOptions) -> Result<Trace> {
     if !(opts.log_hz > 0.0 && opts.log_hz.is_finite()) {
         return Err(Error::param("log_hz", "> 0", opts.log_hz));
@@ -42,6 +71,7 @@ pub fn rig_trace(model: &FrictionModel, exp: &Experiment, opts: &LoggerOptions) 
         ));
     }
     let mut sim = Simulator::new(model, exp);
+    sim.set_controller_noise(opts.controller_noise_m, opts.seed ^ CONTROLLER_NOISE_STREAM)?;
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let normal = Normal::new(0.0, opts.noise_m.max(f64::MIN_POSITIVE)).expect("sigma is positive");
     let q = exp.quantization.position_m;

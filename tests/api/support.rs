@@ -396,11 +396,8 @@ pub fn synthetic_trace(duration_s: f64, log_hz: f64) -> String {
         &model,
         &exp,
         &LoggerOptions {
-            duration_s,
-            log_hz,
-            noise_m: 0.0,
-            skip_s: 0.0,
             seed: 7,
+            ..LoggerOptions::new(duration_s, log_hz)
         },
     )
     .unwrap();

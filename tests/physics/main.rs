@@ -7,5 +7,6 @@ mod common;
 mod compensation;
 mod events;
 mod iteration_maps;
+mod noise;
 mod pd;
 mod pid_time_response;

@@ -25,11 +25,8 @@ fn clean_log(model: &FrictionModel) -> identify::trace::Trace {
         model,
         &Experiment::table_4_10(),
         &LoggerOptions {
-            duration_s: 240.0,
-            log_hz: 100.0,
-            noise_m: 0.0,
-            skip_s: 0.0,
             seed: 1,
+            ..LoggerOptions::new(240.0, 100.0)
         },
     )
     .unwrap()
@@ -164,11 +161,11 @@ fn noise_adds_no_stick_to_a_creeping_tail() {
             &model,
             &Experiment::table_4_10(),
             &LoggerOptions {
-                duration_s: 240.0,
-                log_hz: 100.0,
+                // The logger's noise only: the sticks are compared with
+                // the noise-free simulator's own.
                 noise_m: 5e-5,
-                skip_s: 0.0,
                 seed,
+                ..LoggerOptions::new(240.0, 100.0)
             },
         )
         .unwrap();
