@@ -24,7 +24,7 @@ pub struct FitInputs {
     pub trace_csv: String,
     pub experiment_json: String,
     pub sticking_limits_csv: Option<String>,
-    /// auto|coulomb|stiction|exponential
+    /// auto|coulomb|stiction|exponential|general
     pub family: String,
     pub seed: u64,
     pub max_evaluations: u64,

@@ -1,6 +1,7 @@
 //! Tests of the `stickslip` binary's offline subcommands: they run the real
 //! binary, as a lab's script would.
 
+mod general;
 mod static_friction;
 
 use std::path::PathBuf;

@@ -101,7 +101,7 @@ pub struct FitArgs {
     /// the compensator must exceed. Without it the levels are fitted.
     #[arg(long)]
     pub sticking_limits: Option<PathBuf>,
-    /// auto | coulomb | stiction | exponential
+    /// auto | coulomb | stiction | exponential | general
     #[arg(long, default_value = "auto")]
     pub family: String,
     #[arg(long, default_value_t = 0)]

@@ -32,7 +32,16 @@ pub fn router() -> Router<AppState> {
 /// can be reproduced).
 pub const DEFAULT_SEED: u64 = 0;
 
-pub const FAMILIES: [&str; 4] = ["auto", "coulomb", "stiction", "exponential"];
+pub const FAMILIES: [&str; 5] = ["auto", "coulomb", "stiction", "exponential", "general"];
+
+/// OpenAPI: the `family` a fit may ask for, as an enum of [`FAMILIES`].
+pub(crate) fn fit_family_schema() -> utoipa::openapi::Object {
+    utoipa::openapi::ObjectBuilder::new()
+        .schema_type(utoipa::openapi::schema::Type::String)
+        .enum_values(Some(FAMILIES))
+        .examples(["auto"])
+        .build()
+}
 
 #[derive(Debug, Clone, Default, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -55,8 +64,8 @@ pub struct FitCreate {
     /// from the PD data instead of fitted.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sticking_limits_id: Option<String>,
-    /// `auto` (fit every family, pick by an information criterion), `coulomb`, `stiction` or `exponential`.
-    #[schema(example = "auto")]
+    /// `auto` (fit every family, pick by an information criterion), `coulomb`, `stiction`, `exponential` or `general`.
+    #[schema(schema_with = fit_family_schema)]
     pub family: String,
     /// Seed of the multi-start search (default 0). Same inputs and seed, same fit.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -89,6 +98,8 @@ pub struct FitView {
     pub rig_id: String,
     pub trace_id: String,
     pub sticking_limits_id: Option<String>,
+    /// The family asked for (`auto` or one family).
+    #[schema(schema_with = fit_family_schema)]
     pub family: String,
     pub seed: u64,
     pub options: EffectiveOptions,
@@ -215,7 +226,7 @@ pub async fn create_fit(
                 return Err(field(
                     "family",
                     format!(
-                        "expected one of auto, coulomb, stiction, exponential; got `{}`",
+                        "expected one of auto, coulomb, stiction, exponential, general; got `{}`",
                         req.family
                     ),
                 ));

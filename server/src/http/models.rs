@@ -18,6 +18,19 @@ pub fn router() -> Router<AppState> {
         .route("/v1/rigs/{id}/models", get(rig_models))
 }
 
+/// OpenAPI: a fitted model's `family`, as an enum of the families.
+fn model_family_schema() -> utoipa::openapi::Object {
+    utoipa::openapi::ObjectBuilder::new()
+        .schema_type(utoipa::openapi::schema::Type::String)
+        .enum_values(Some(
+            identify::friction::Family::ALL
+                .iter()
+                .map(|f| f.name())
+                .collect::<Vec<_>>(),
+        ))
+        .build()
+}
+
 /// A fitted model with what was derived from it.
 #[derive(Debug, Clone, Serialize, ToSchema)]
 pub struct ModelView {
@@ -25,6 +38,8 @@ pub struct ModelView {
     pub rig_id: String,
     pub fit_id: String,
     pub created_at: String,
+    /// The fitted family: `coulomb`, `stiction`, `exponential` or `general`.
+    #[schema(schema_with = model_family_schema)]
     pub family: String,
     /// SPEC §6 friction model (`family`, `fs_plus_n`, `fs_minus_n`, `alpha_mps`, `slip_plus`, `slip_minus`).
     #[schema(value_type = Object)]
@@ -54,6 +69,8 @@ pub struct ModelSummary {
     pub id: String,
     pub fit_id: String,
     pub created_at: String,
+    /// The fitted family: `coulomb`, `stiction`, `exponential` or `general`.
+    #[schema(schema_with = model_family_schema)]
     pub family: String,
     #[schema(value_type = Object)]
     pub model: serde_json::Value,

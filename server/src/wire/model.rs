@@ -41,15 +41,57 @@ impl From<Family> for FamilyDto {
 
 /// `slip_plus` / `slip_minus`: eq. 4.9, `Fd(w) = f0 - df (1 - exp(-w/v0)) + b w`.
 /// `df_n` and `v0_mps` may be omitted (0) for coulomb and stiction.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+///
+/// Read only from a JSON object: serde would also take a positional array
+/// (`[f0, df, v0, b]`) for a struct, and an array whose order a client
+/// guessed wrong would be a valid, wrong model.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct SlipCurveDto {
     pub f0_n: f64,
-    #[serde(default)]
     pub df_n: f64,
-    #[serde(default)]
     pub v0_mps: f64,
     pub b_nspm: f64,
+}
+
+/// The fields of [`SlipCurveDto`], as derived (object or array).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SlipCurveFields {
+    f0_n: f64,
+    #[serde(default)]
+    df_n: f64,
+    #[serde(default)]
+    v0_mps: f64,
+    b_nspm: f64,
+}
+
+impl<'de> Deserialize<'de> for SlipCurveDto {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct ObjectOnly;
+        impl<'de> serde::de::Visitor<'de> for ObjectOnly {
+            type Value = SlipCurveDto;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str(
+                    "an object with fields f0_n, b_nspm and optionally df_n, v0_mps (not a positional array)",
+                )
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                map: A,
+            ) -> Result<SlipCurveDto, A::Error> {
+                let c = SlipCurveFields::deserialize(
+                    serde::de::value::MapAccessDeserializer::new(map),
+                )?;
+                Ok(SlipCurveDto {
+                    f0_n: c.f0_n,
+                    df_n: c.df_n,
+                    v0_mps: c.v0_mps,
+                    b_nspm: c.b_nspm,
+                })
+            }
+        }
+        d.deserialize_map(ObjectOnly)
+    }
 }
 
 /// The model document. `alpha_mps` is required: it changes the physics
@@ -170,6 +212,36 @@ mod tests {
         let mut v = spec();
         v.as_object_mut().unwrap().remove("alpha_mps");
         assert!(err(v).to_string().contains("missing field `alpha_mps`"));
+    }
+
+    #[test]
+    fn a_curve_as_a_positional_array_is_refused_by_name() {
+        for side in ["slip_plus", "slip_minus"] {
+            let mut v = spec();
+            let c = v[side].clone();
+            v[side] = json!([c["f0_n"], c["df_n"], c["v0_mps"], c["b_nspm"]]);
+            let e = err(v);
+            assert_eq!(e.column(), Some(side), "{e}");
+            assert!(e.to_string().contains("not a positional array"), "{e}");
+        }
+    }
+
+    #[test]
+    fn general_parses_and_round_trips() {
+        let g = json!({
+          "family": "general",
+          "fs_plus_n": 1.744, "fs_minus_n": -1.439, "alpha_mps": 0.0,
+          "slip_plus":  { "f0_n": 1.6,  "df_n": 0.3, "v0_mps": 0.02,  "b_nspm": 4.0 },
+          "slip_minus": { "f0_n": -1.3, "df_n": -0.2, "v0_mps": -0.03, "b_nspm": 3.0 }
+        });
+        let m = parse_model_json(&g.to_string()).unwrap();
+        assert_eq!(m.family(), Family::General);
+        assert!(m.in_class_u());
+        assert_eq!(model_to_json(&m), g);
+        // |f0| above |Fs| is refused for general too, by name.
+        let mut v = g.clone();
+        v["slip_minus"]["f0_n"] = json!(-1.5);
+        assert_eq!(err(v).column(), Some("slip_minus.f0_n"));
     }
 
     #[test]
