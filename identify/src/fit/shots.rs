@@ -272,11 +272,11 @@ mod tests {
         let exp = Experiment::table_4_10();
         let truth = FrictionModel::stiction(1.744, -1.439, 1.2, -1.0, 2.0, 3.0, 0.0).unwrap();
         let opts = LoggerOptions {
-            duration_s: 60.0,
-            log_hz: 100.0,
-            noise_m: 0.0001,
+            noise_m: 1e-4,
+            controller_noise_m: 1e-4,
             skip_s: 30.0,
             seed: 3,
+            ..LoggerOptions::new(60.0, 100.0)
         };
         let trace = rig_trace(&truth, &exp.with_initial_state(None).unwrap(), &opts).unwrap();
         let exp = exp.with_initial_state(None).unwrap();
