@@ -117,6 +117,14 @@ impl ControllerState {
         self.integ
     }
 
+    /// Moves the force the integral contributes by `force_n` (N): the
+    /// integral by `force_n / Ki` (nothing without an integral action).
+    pub fn shift_integral_force(&mut self, force_n: f64) {
+        if self.ki != 0.0 {
+            self.integ += force_n / self.ki;
+        }
+    }
+
     /// Computes the force for the next period from the true state.
     #[inline]
     pub fn update(&mut self, x_m: f64, v_mps: f64) -> f64 {
@@ -332,6 +340,10 @@ impl Simulator {
     }
     pub fn period_s(&self) -> f64 {
         self.period
+    }
+    /// The running controller, to set its state (a shot started mid-trace).
+    pub fn controller_mut(&mut self) -> &mut ControllerState {
+        &mut self.controller
     }
     pub fn controller(&self) -> &ControllerState {
         &self.controller

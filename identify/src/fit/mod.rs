@@ -36,7 +36,10 @@ use crate::error::{Error, Result};
 use crate::friction::{Direction, Family, FrictionModel};
 use crate::trace::{analyze, AnalysisOptions, Trace, TraceAnalysis};
 
-use objective::{fit_shot, pass, residuals, shot_residuals, sum_sq, Shots, MAX_RESIDUAL};
+use objective::{
+    clusters, fit_shot, overdispersion, pass, residuals, shot_residuals, sum_sq, Shots,
+    MAX_RESIDUAL,
+};
 use params::Spec;
 use search::{nelder_mead, Budget};
 use shots::{ix, Measured, ShotStart};
@@ -189,6 +192,9 @@ pub struct Candidate {
     pub goodness: Goodness,
     pub evaluations: u64,
     pub iterations: u64,
+    /// Mean square of each shot's residual sum per residual: 1 when the
+    /// misfit is the log's noise, more when it runs through whole slips.
+    pub overdispersion: f64,
     pub stop_reason: StopReason,
 }
 
@@ -477,33 +483,44 @@ fn fit_family(
     let cost = |z: &[f64]| -> f64 {
         res(z).map_or(MAX_RESIDUAL * MAX_RESIDUAL * m.x.len() as f64, |r| sum_sq(&r))
     };
-    let (starts, scan_evals) = start::starts(m, exp, spec, options.starts.max(1));
+    // Starts: the best grid points of each direction, combined. The
+    // shooting cost is a smooth least-squares problem, so each start is
+    // first taken down its valley by Levenberg-Marquardt (the slipping level
+    // and the viscous slope trade along a narrow, curved valley that a
+    // simplex crawls along and can collapse in); Nelder-Mead then searches
+    // around the best of them, and a last polish finds the bottom.
+    let (starts, scan_evals) = start::starts(m, exp, spec, options.starts.max(1) + 2);
     budget
         .evaluations
         .fetch_add(scan_evals, Ordering::Relaxed);
+    let mut evals_polish = 0;
+    let mut best: Option<(Vec<f64>, f64)> = None;
+    for z0 in starts {
+        if budget.exhausted() {
+            break;
+        }
+        let (z, c, e) = uncertainty::polish(&res, &z0, 12);
+        evals_polish += e;
+        budget.evaluations.fetch_add(e, Ordering::Relaxed);
+        if best.as_ref().is_none_or(|b| c < b.1) {
+            best = Some((z, c));
+        }
+    }
+    let (z_lm, c_lm) = best.unwrap_or_else(|| {
+        let z = start::starts(m, exp, spec, 1).0.remove(0);
+        let c = cost(&z);
+        (z, c)
+    });
     let steps: Vec<f64> = spec
         .params
         .iter()
-        .map(|p| if matches!(p.kind, params::Kind::Fs(_)) { 0.2 } else { 0.6 })
+        .map(|p| if matches!(p.kind, params::Kind::Fs(_)) { 0.05 } else { 0.3 })
         .collect();
-    let per_run = (share.saturating_sub(scan_evals) / (starts.len() as u64 + 1)).max(40);
-    let mut runs: Vec<search::RunResult> = starts
-        .into_iter()
-        .map(|z0| nelder_mead(&cost, spec.family, budget, z0, &steps, options.cost_tolerance, per_run))
-        .collect();
-    runs.sort_by(|a, b| a.cost.total_cmp(&b.cost));
-    let best = runs[0].clone();
-    // A fresh, smaller simplex from the best point: Nelder-Mead restarts
-    // escape a collapsed simplex.
-    let small: Vec<f64> = steps.iter().map(|s| 0.25 * s).collect();
-    let again = nelder_mead(&cost, spec.family, budget, best.z.clone(), &small, options.cost_tolerance, per_run);
-    let converged = runs.iter().all(|r| r.converged) && again.converged;
-    let iterations: u64 = runs.iter().map(|r| r.iterations).sum::<u64>() + again.iterations;
-    let (mut z, mut c) = if again.cost < best.cost {
-        (again.z, again.cost)
-    } else {
-        (best.z, best.cost)
-    };
+    let per_run = share.saturating_sub(scan_evals + evals_polish).max(40);
+    let run = nelder_mead(&cost, spec.family, budget, z_lm.clone(), &steps, options.cost_tolerance, per_run);
+    let converged = run.converged;
+    let iterations = run.iterations;
+    let (mut z, mut c) = if run.cost < c_lm { (run.z, run.cost) } else { (z_lm, c_lm) };
     let mut evals_polish = 0;
     if !budget.exhausted() {
         let (zp, cp, e) = uncertainty::polish(&res, &z, 8);
@@ -522,7 +539,9 @@ fn fit_family(
     budget
         .evaluations
         .fetch_add(evals_polish, Ordering::Relaxed);
-    let parameters = uncertainty::estimates(spec, &z, &model, j.as_ref(), s2);
+    let cl = clusters(m, r.len());
+    let parameters = uncertainty::estimates(spec, &z, &model, j.as_ref(), s2, &r, &cl);
+    let c_hat = overdispersion(&r, &cl);
     let goodness = obj.goodness(&model, k);
     (
         Candidate {
@@ -534,6 +553,7 @@ fn fit_family(
             goodness,
             evaluations: 0,
             iterations,
+            overdispersion: c_hat,
             stop_reason: if converged {
                 StopReason::Converged
             } else {
@@ -562,7 +582,7 @@ pub fn fit(
         } => ((fs_plus_n, fs_minus_n), false),
         StaticLevels::Fitted => {
             let level = |d: Direction| {
-                m.readings[ix(d)].as_ref().map(|r| r.mean_n()).ok_or_else(|| {
+                m.readings[ix(d)].as_ref().map(|r| r.level_n(d.sign())).ok_or_else(|| {
                     Error::InsufficientData(format!(
                         "no breakaway towards {} in the trace: its static level cannot be fitted (give the PD sticking limits)",
                         if d == Direction::Positive { "+x" } else { "-x" }
@@ -593,16 +613,42 @@ pub fn fit(
     if control.cancel.load(Ordering::Relaxed) {
         return Err(Error::Cancelled);
     }
-    // The criterion in units of the misfit the best model leaves: where no
-    // model explains the trace to its noise, chi-square differences are
-    // inflated by the same factor as the chi-square itself.
+    // The criterion in units of the misfit the best-fitting model leaves
+    // (quasi-AIC, Burnham and Anderson): where a misfit runs through whole
+    // slips, chi-square differences are inflated by the same factor as the
+    // chi-square's spread, and a family's extra parameters would buy their
+    // way in on it.
     let s2 = fitted
         .iter()
-        .map(|(c, _)| c.goodness.reduced_chi2)
-        .fold(f64::INFINITY, f64::min)
+        .min_by(|a, b| a.0.cost.total_cmp(&b.0.cost))
+        .map_or(1.0, |(c, _)| c.overdispersion.max(c.goodness.reduced_chi2))
         .max(1.0);
     for (c, spec) in fitted.iter_mut() {
         c.aic = c.cost / s2 + 2.0 * spec.len() as f64;
+    }
+    // A drop over a velocity scale the slip passes within its first two
+    // controller periods is a jump the rig cannot tell from stiction's: such
+    // a candidate stands for the simpler family, which the criterion then
+    // weighs alone.
+    let period = exp.controller.implementation.period_s();
+    let jump_like = |c: &Candidate| {
+        matches!(c.family, Family::Exponential | Family::General)
+            && [Direction::Positive, Direction::Negative].iter().all(|&d| {
+                let curve = c.model.slip(d);
+                let fs = c.model.static_level_n(d);
+                let accel = (fs - curve.kinetic_level_n()).abs() / exp.mass_kg;
+                curve.df_n == 0.0 || curve.v0_mps.abs() < 2.0 * accel * period
+            })
+    };
+    let has_stiction = fitted.iter().any(|(c, _)| c.family == Family::Stiction);
+    let mut set_aside = Vec::new();
+    if has_stiction {
+        for (c, _) in fitted.iter_mut() {
+            if jump_like(c) {
+                set_aside.push(c.family.name());
+                c.aic = f64::INFINITY;
+            }
+        }
     }
     fitted.sort_by(|a, b| a.0.aic.total_cmp(&b.0.aic));
     let mut notes = vec![format!(
@@ -629,6 +675,12 @@ pub fn fit(
                 fitted[1].0.family.name()
             ));
         }
+    }
+    if !set_aside.is_empty() {
+        notes.push(format!(
+            "{} set aside: its drop is over within two controller periods of breakaway, a jump the rig cannot tell from stiction",
+            set_aside.join(", ")
+        ));
     }
     let (best, spec) = fitted[0].clone();
     if obj.analysis.motion == crate::trace::Motion::LimitCycle && best.family == Family::Coulomb {

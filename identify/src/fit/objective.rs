@@ -93,10 +93,10 @@ fn breakaway_sum(model: &FrictionModel, exp: &Experiment, x_m: f64, d: Direction
     let rounding = exp.quantization.force_rounding;
     let e = -quantize_nearest(exp.quantization.position_m, x_m);
     let step = (exp.controller.gains.ki * e * exp.controller.implementation.period_s()).abs();
-    let mut sum = fs + s * 0.5 * step;
-    let out = quantize_output(q, sum, rounding);
-    if (out - fs) * s <= 0.0 {
-        sum = if q > 0.0 {
+    // The first output level beyond the static level, and a sum that the
+    // output's rounding takes to it.
+    let first_level = || {
+        if q > 0.0 {
             let k = if s > 0.0 {
                 (fs / q).floor() + 1.0
             } else {
@@ -108,8 +108,22 @@ fn breakaway_sum(model: &FrictionModel, exp: &Experiment, x_m: f64, d: Direction
             }
         } else {
             fs + s * 1e-9 * fs.abs().max(1.0)
-        };
-    }
+        }
+    };
+    let sum = if step <= q || q == 0.0 && step == 0.0 {
+        // The output climbs a quantum at a time: it breaks away on the
+        // first level past Fs.
+        first_level()
+    } else {
+        // Each period's step outruns the quantum: the breakaway falls
+        // anywhere within one step past Fs; its mean is half a step on.
+        let sum = fs + s * 0.5 * step;
+        if (quantize_output(q, sum, rounding) - fs) * s > 0.0 {
+            sum
+        } else {
+            first_level()
+        }
+    };
     (sum, quantize_output(q, sum, rounding))
 }
 
@@ -119,6 +133,7 @@ pub(crate) fn simulate_shot(
     exp: &Experiment,
     shot: &Shot,
     horizon_s: f64,
+    kick_n: f64,
 ) -> Path {
     let mut sim = match shot.start {
         ShotStart::Breakaway {
@@ -141,6 +156,16 @@ pub(crate) fn simulate_shot(
     let mut v = Vec::with_capacity(steps + 1);
     x.push(sim.state().x_m);
     v.push(sim.state().v_mps);
+    if let ShotStart::Breakaway { direction, .. } = shot.start {
+        // The period that breaks the mass free carries the kick the noise
+        // in the controller's reading gave it; the periods after it carry
+        // the smooth ramp, which was that far short of the level.
+        sim.step(&mut |_| {});
+        x.push(sim.state().x_m);
+        v.push(sim.state().v_mps);
+        sim.controller_mut()
+            .shift_integral_force(-direction.sign() * kick_n);
+    }
     while x.len() <= steps {
         let held = sim.skip_stuck((steps + 1 - x.len()) as u64, &mut |_| {});
         if held > 0 {
@@ -236,7 +261,11 @@ pub(crate) struct ShotFit {
 }
 
 pub(crate) fn fit_shot(m: &Measured, exp: &Experiment, model: &FrictionModel, shot: &Shot) -> ShotFit {
-    let path = simulate_shot(model, exp, shot, horizon_s(m, shot));
+    let kick = shot
+        .direction()
+        .and_then(|d| m.readings[ix(d)].as_ref())
+        .map_or(0.0, |r| r.bias_n);
+    let path = simulate_shot(model, exp, shot, horizon_s(m, shot), kick);
     let tau_s = align(m, shot, &path);
     ShotFit { tau_s, path }
 }
@@ -254,10 +283,11 @@ pub(crate) fn shot_residuals(m: &Measured, shot: &Shot, f: &ShotFit, out: &mut V
 /// the force the model breaks away at) and the number of shots.
 pub(crate) type ReadingSums = [(f64, usize); 2];
 
-fn add_reading(sums: &mut ReadingSums, exp: &Experiment, model: &FrictionModel, shot: &Shot, tau: f64) {
+fn add_reading(sums: &mut ReadingSums, m: &Measured, exp: &Experiment, model: &FrictionModel, shot: &Shot, tau: f64) {
     if let (ShotStart::Breakaway { x_m, direction, .. }, Some(u)) = (shot.start, shot.force_at(tau)) {
+        let bias = m.readings[ix(direction)].as_ref().map_or(0.0, |r| r.bias_n);
         let s = &mut sums[ix(direction)];
-        s.0 += u - breakaway_force_n(model, exp, x_m, direction);
+        s.0 += u - (breakaway_force_n(model, exp, x_m, direction) - direction.sign() * bias);
         s.1 += 1;
     }
 }
@@ -289,7 +319,7 @@ pub(crate) fn residuals(m: &Measured, exp: &Experiment, model: &FrictionModel, w
     for shot in m.shots.iter().filter(|s| takes(which, s)) {
         let f = fit_shot(m, exp, model, shot);
         shot_residuals(m, shot, &f, &mut out);
-        add_reading(&mut sums, exp, model, shot, f.tau_s);
+        add_reading(&mut sums, m, exp, model, shot, f.tau_s);
     }
     for d in [Direction::Positive, Direction::Negative] {
         out.extend(reading_residual(m, &sums, d));
@@ -306,12 +336,35 @@ pub(crate) fn pass(m: &Measured, exp: &Experiment, model: &FrictionModel) -> (Ve
         .iter()
         .map(|shot| {
             let f = fit_shot(m, exp, model, shot);
-            add_reading(&mut sums, exp, model, shot, f.tau_s);
+            add_reading(&mut sums, m, exp, model, shot, f.tau_s);
             f
         })
         .collect();
     let r = [Direction::Positive, Direction::Negative].map(|d| reading_residual(m, &sums, d));
     (fits, r)
+}
+
+/// The residual count of each cluster of [`residuals`] with `Shots::All`,
+/// in order: one per shot, then one per breakaway reading.
+pub(crate) fn clusters(m: &Measured, r_len: usize) -> Vec<usize> {
+    let mut c: Vec<usize> = m.shots.iter().map(|s| s.last - s.first).collect();
+    let shots: usize = c.iter().sum();
+    c.extend(std::iter::repeat_n(1, r_len.saturating_sub(shots)));
+    c
+}
+
+/// Overdispersion of residuals `r` over `clusters`: the mean square of each
+/// cluster's sum per residual (1 for independent residuals of unit
+/// variance; up to a cluster's size for a misfit that runs through it).
+pub(crate) fn overdispersion(r: &[f64], clusters: &[usize]) -> f64 {
+    let mut at = 0;
+    let mut s = 0.0;
+    for &n in clusters {
+        let sum: f64 = r[at..(at + n).min(r.len())].iter().sum();
+        s += sum * sum;
+        at += n;
+    }
+    s / r.len().max(1) as f64
 }
 
 pub(crate) fn sum_sq(r: &[f64]) -> f64 {
@@ -335,7 +388,7 @@ mod tests {
     }
 
     #[test]
-    fn a_shot_breaks_away_at_once_and_comes_to_rest_across_the_reference() {
+    fn a_shot_breaks_away_at_once_and_comes_to_rest() {
         let exp = Experiment::table_4_10().with_initial_state(None).unwrap();
         let m = FrictionModel::stiction(1.744, -1.439, 1.2, -1.0, 2.0, 3.0, 0.0).unwrap();
         let shot = Shot {
@@ -351,11 +404,13 @@ mod tests {
             rest_x_m: 0.005,
             departure_s: 0.0,
             force_ramp: None,
+            force_noise_n: 0.0,
         };
-        let p = simulate_shot(&m, &exp, &shot, 3.0);
+        let p = simulate_shot(&m, &exp, &shot, 3.0, 0.0);
         // Moving within the first two periods: the start force is beyond Fs+.
         assert!(p.x[2] > -0.005, "{:?}", &p.x[..3]);
-        assert!(p.rest_x_m() > 0.0, "rest at {}", p.rest_x_m());
+        assert!(p.rest_x_m() > -0.004, "rest at {}", p.rest_x_m());
+        assert!(p.v[2..].iter().any(|&v| v == 0.0), "comes to rest");
         let (x, v) = p.at(0.0123);
         assert!(x > -0.005 && v > 0.0);
     }

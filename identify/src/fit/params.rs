@@ -215,6 +215,7 @@ impl Spec {
     }
 
     /// `z` of `model`, each coordinate kept off the saturated ends.
+    #[allow(dead_code)]
     pub(crate) fn z_of(&self, model: &FrictionModel) -> Vec<f64> {
         self.params
             .iter()

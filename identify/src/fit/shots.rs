@@ -47,6 +47,9 @@ pub(crate) struct Shot {
     /// The logged force's ramp over the end of the stick, `(t_ref, u_ref,
     /// slope)`: the force at any instant near the breakaway.
     pub force_ramp: Option<(f64, f64, f64)>,
+    /// Spread of the logged force about that ramp (N): the noise in the
+    /// controller's reading, passed on by its gains.
+    pub force_noise_n: f64,
 }
 
 impl Shot {
@@ -72,11 +75,20 @@ pub(crate) struct Readings {
     pub sticks: Vec<(f64, f64)>,
     /// Standard error of their mean (N).
     pub stderr_n: f64,
+    /// How far short of the level the readings fall on average (N, a
+    /// magnitude): see [`first_passage_bias_n`].
+    pub bias_n: f64,
 }
 
 impl Readings {
     pub(crate) fn mean_n(&self) -> f64 {
         self.sticks.iter().map(|s| s.1).sum::<f64>() / self.sticks.len() as f64
+    }
+
+    /// The level the readings point to, their bias taken back (`sign` of
+    /// the direction).
+    pub(crate) fn level_n(&self, sign: f64) -> f64 {
+        self.mean_n() + sign * self.bias_n
     }
 }
 
@@ -141,6 +153,7 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
                 rest_x_m: s.x_m,
                 departure_s: 0.0,
                 force_ramp: None,
+                force_noise_n: 0.0,
             });
             from_stick = k;
         }
@@ -180,6 +193,7 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
         else {
             continue;
         };
+        let fr = ramp(t, trace.u_n(), first, s.end_index);
         shots.push(Shot {
             start: ShotStart::Breakaway {
                 x_m: s.x_m,
@@ -192,11 +206,44 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
             mid_x_m: mid_x,
             rest_x_m: next.x_m,
             departure_s: s.end_s,
-            force_ramp: ramp(t, trace.u_n(), first, s.end_index),
+            force_ramp: fr.map(|r| r.0),
+            force_noise_n: fr.map_or(0.0, |r| r.1),
         });
     }
 
-    let readings = [Direction::Positive, Direction::Negative].map(|d| readings(a, exp, d));
+    let readings = [Direction::Positive, Direction::Negative].map(|d| {
+        let mut r = readings(a, exp, d)?;
+        // The kicks' spread per period, less the log's own rounding of the
+        // force; and the ramp's climb per period, over the kicks' memory
+        // (the derivative filter's time constant in periods).
+        let mine: Vec<&Shot> = shots.iter().filter(|s| s.direction() == Some(d)).collect();
+        if !mine.is_empty() {
+            let qf = exp.quantization.force_n;
+            let var = mine.iter().map(|s| s.force_noise_n.powi(2)).sum::<f64>() / mine.len() as f64;
+            let sigma = (var - qf * qf / 12.0).max(0.0).sqrt();
+            let period = exp.controller.implementation.period_s();
+            let memory = match exp.controller.implementation {
+                crate::controller::Implementation::Sampled {
+                    derivative_filter_samples,
+                    ..
+                } => 1.0 + derivative_filter_samples,
+                _ => 1.0,
+            };
+            let climb = mine
+                .iter()
+                .map(|s| match s.start {
+                    ShotStart::Breakaway { x_m, .. } => (exp.controller.gains.ki * x_m * period).abs(),
+                    ShotStart::Known => 0.0,
+                })
+                .sum::<f64>()
+                / mine.len() as f64;
+            r.bias_n = first_passage_bias_n(sigma, climb * memory);
+            // The bias is modelled, not measured: a quarter of it is left
+            // as a systematic uncertainty of the level.
+            r.stderr_n = r.stderr_n.hypot(0.25 * r.bias_n);
+        }
+        Some(r)
+    });
     Measured {
         t: t.to_vec(),
         x: x.to_vec(),
@@ -206,8 +253,9 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
     }
 }
 
-/// Least-squares line through the logged force over samples `a..=b`.
-fn ramp(t: &[f64], u: &[f64], a: usize, b: usize) -> Option<(f64, f64, f64)> {
+/// Least-squares line through the logged force over samples `a..=b`, and
+/// the standard deviation of the samples about it.
+fn ramp(t: &[f64], u: &[f64], a: usize, b: usize) -> Option<((f64, f64, f64), f64)> {
     let n = (b + 1).saturating_sub(a);
     if n < 2 {
         return None;
@@ -224,7 +272,47 @@ fn ramp(t: &[f64], u: &[f64], a: usize, b: usize) -> Option<(f64, f64, f64)> {
     let nf = n as f64;
     let den = nf * stt - st * st;
     let slope = if den > 0.0 { (nf * stu - st * su) / den } else { 0.0 };
-    Some((t0, (su - slope * st) / nf, slope))
+    let u0 = (su - slope * st) / nf;
+    let ss: f64 = (a..=b)
+        .map(|k| (u[k] - u0 - slope * (t[k] - t0)).powi(2))
+        .sum();
+    let sd = if n > 2 { (ss / (nf - 2.0)).sqrt() } else { 0.0 };
+    Some(((t0, u0, slope), sd))
+}
+
+/// How far below the level (in the push's sense) the smooth force ramp is,
+/// on average, at the period that breaks the mass free, when the force
+/// carries noise of `sigma_n` per period and the ramp climbs `step_n` per
+/// period: the noise in the controller's reading kicks the force past the
+/// level before the ramp gets there. The first passage of a ramp through
+/// Gaussian kicks, summed exactly (no sampling).
+pub(crate) fn first_passage_bias_n(sigma_n: f64, step_n: f64) -> f64 {
+    if !(sigma_n > 0.0 && step_n > 0.0) {
+        return 0.0;
+    }
+    let phi = |z: f64| 0.5 * statrs::function::erf::erfc(-z / std::f64::consts::SQRT_2);
+    // From 8 sigma below the level to 8 sigma past it, averaged over where
+    // the ramp's periods fall against the level; less the same mean without
+    // the kicks (the first period past the level), which the breakaway
+    // force of the model already carries.
+    let steps = ((16.0 * sigma_n / step_n).ceil() as usize + 2).min(1_000_000);
+    const PHASES: usize = 8;
+    let mut total = 0.0;
+    for ph in 0..PHASES {
+        let offset = (ph as f64 + 0.5) / PHASES as f64;
+        let (mut survive, mut mean, mut clean) = (1.0, 0.0, None);
+        for j in 0..=steps {
+            let below = 8.0 * sigma_n - (j as f64 + offset) * step_n;
+            if below < 0.0 && clean.is_none() {
+                clean = Some(below);
+            }
+            let p = 1.0 - phi(below / sigma_n);
+            mean += survive * p * below;
+            survive *= 1.0 - p;
+        }
+        total += mean - clean.unwrap_or(0.0);
+    }
+    total / PHASES as f64
 }
 
 /// Breakaway readings of the level of direction `d` (from sticks on the
@@ -257,6 +345,7 @@ fn readings(a: &TraceAnalysis, exp: &Experiment, d: Direction) -> Option<Reading
     Some(Readings {
         sticks,
         stderr_n: var.sqrt().max(floor) / n.sqrt(),
+        bias_n: 0.0,
     })
 }
 
@@ -266,6 +355,17 @@ mod tests {
     use crate::friction::FrictionModel;
     use crate::synthetic::{rig_trace, LoggerOptions};
     use crate::trace::{analyze, AnalysisOptions};
+
+    #[test]
+    fn kicks_bring_a_breakaway_forward_by_about_their_spread() {
+        assert_eq!(first_passage_bias_n(0.0, 0.001), 0.0);
+        // A ramp as fast as the kicks are large: barely any head start.
+        assert!(first_passage_bias_n(0.01, 0.05).abs() < 0.01);
+        // A slow ramp through kicks of 0.01 N: the maximum of many tries,
+        // about sqrt(2 ln n) sigma (n = 100 tries within a sigma: ~2.5-3).
+        let b = first_passage_bias_n(0.01, 0.0001);
+        assert!(b > 0.02 && b < 0.035, "{b}");
+    }
 
     #[test]
     fn a_limit_cycle_gives_one_shot_per_slip_in_both_directions() {
@@ -278,7 +378,7 @@ mod tests {
             seed: 3,
             ..LoggerOptions::new(60.0, 100.0)
         };
-        let trace = rig_trace(&truth, &exp.with_initial_state(None).unwrap(), &opts).unwrap();
+        let trace = rig_trace(&truth, &exp, &opts).unwrap();
         let exp = exp.with_initial_state(None).unwrap();
         let a = analyze(&trace, &AnalysisOptions::for_quantum(exp.quantization.position_m));
         let m = measure(&trace, &exp, &a);
@@ -290,7 +390,10 @@ mod tests {
             assert!(s.first < s.last && s.last <= m.t.len());
             assert!(m.t[s.first] <= s.mid_t_s && s.mid_t_s <= m.t[s.last - 1]);
         }
-        let fs_plus = m.readings[0].as_ref().unwrap().mean_n();
-        assert!((fs_plus / 1.744 - 1.0).abs() < 0.01, "{fs_plus}");
+        // The controller's noise (0.4 quantum, no derivative filter) kicks
+        // the force by about 0.025 N a flicker: the readings, their bias
+        // taken back, are within 2 % of the level.
+        let fs_plus = m.readings[0].as_ref().unwrap().level_n(1.0);
+        assert!((fs_plus / 1.744 - 1.0).abs() < 0.02, "{fs_plus}");
     }
 }
