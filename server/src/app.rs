@@ -1,4 +1,4 @@
-//! The application: state, router and lifecycle.
+//! The application: router and lifecycle (the state is in [`crate::state`]).
 //!
 //! [`Application::build`] connects the store (creating and migrating it),
 //! binds the listener at once (port 0 works; [`Application::local_addr`]
@@ -23,21 +23,8 @@ use tower_http::trace::TraceLayer;
 use crate::config::ServeConfig;
 use crate::error::ApiError;
 use crate::jobs::{self, Registry, WorkerContext};
-use crate::store::{self, DynStore};
-
-/// Shared by every handler.
-#[derive(Clone)]
-pub struct AppState {
-    pub store: DynStore,
-    pub config: Arc<ServeConfig>,
-    pub registry: Arc<Registry>,
-    /// Wakes idle workers when a fit is queued.
-    pub wake: Arc<Notify>,
-    pub rigs: Arc<crate::http::RigCache>,
-    pub metrics: crate::metrics::Metrics,
-    /// `true` once shutdown has begun (ends SSE streams).
-    pub shutdown: watch::Receiver<bool>,
-}
+use crate::state::AppState;
+use crate::store;
 
 pub struct Application {
     listener: TcpListener,
@@ -104,7 +91,7 @@ impl Application {
             config: Arc::new(config),
             registry: Arc::new(Registry::default()),
             wake: Arc::new(Notify::new()),
-            rigs: Arc::new(crate::http::RigCache::default()),
+            rigs: Arc::new(crate::state::RigCache::default()),
             metrics,
             shutdown,
         };

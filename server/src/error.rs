@@ -76,7 +76,7 @@ pub fn stamp_context(value: &mut serde_json::Value) {
 }
 
 /// One located problem in an uploaded document.
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, ToSchema)]
 pub struct FieldError {
     /// 1-based line of the CSV (the header is line 1), when known.
     #[serde(skip_serializing_if = "Option::is_none")]

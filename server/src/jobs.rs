@@ -13,8 +13,12 @@
 //! - Fits are deterministic given their stored seed, so a re-claimed fit
 //!   restarts from scratch and produces the same result.
 //!
-//! [`run_one_job`] claims and runs one job to its end: workers loop on it,
-//! and tests call it to drain the queue without sleeping.
+//! [`run_one_job`] claims and runs one job to its end, in three steps:
+//! [`claim`] (a job that needs no run, cancelled before its claim or given
+//! up on, is finished there), `supervise` (the fit off the runtime, under
+//! heartbeat, budget and shutdown) and `record` (one final write while the
+//! lease is held). Workers loop on it, and tests call it to drain the queue
+//! without sleeping.
 
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
@@ -23,22 +27,44 @@ use std::time::{Duration, Instant};
 
 use tokio::sync::{watch, Notify};
 
-use crate::pipeline::{self, FitFailure, FitInputs, FitProgressUpdate};
+use crate::pipeline::{self, FitFailure, FitInputs, FitProgressUpdate, Identification};
 use crate::store::{now_ms, DynStore, Fit, FitStatus, NewModel, Progress};
 
 /// After this many claims a fit is failed instead of retried (its workers
 /// keep dying on it).
 pub const MAX_ATTEMPTS: i64 = 5;
 
-const STOP_NONE: u8 = 0;
-const STOP_CANCEL: u8 = 1;
-const STOP_TIME_BUDGET: u8 = 2;
-const STOP_SHUTDOWN: u8 = 3;
-const STOP_LEASE_LOST: u8 = 4;
+/// Why a running fit's cancel flag was set. The first reason given wins,
+/// and decides how the job ends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum StopReason {
+    /// A cancel request (here or, through the heartbeat, elsewhere).
+    Cancel = 1,
+    /// The fit's time budget ran out: it fails.
+    TimeBudget = 2,
+    /// A graceful shutdown whose grace period ran out: it is re-queued.
+    Shutdown = 3,
+    /// Another worker owns the job now: nothing is written.
+    LeaseLost = 4,
+}
+
+impl StopReason {
+    fn from_u8(v: u8) -> Option<StopReason> {
+        Some(match v {
+            1 => StopReason::Cancel,
+            2 => StopReason::TimeBudget,
+            3 => StopReason::Shutdown,
+            4 => StopReason::LeaseLost,
+            _ => return None,
+        })
+    }
+}
 
 /// The cancel flag of a running fit and why it was set.
 pub struct RunningFit {
     pub cancel: AtomicBool,
+    /// A [`StopReason`] as `u8`; 0 while none.
     reason: AtomicU8,
 }
 
@@ -46,18 +72,18 @@ impl RunningFit {
     fn new() -> Self {
         RunningFit {
             cancel: AtomicBool::new(false),
-            reason: AtomicU8::new(STOP_NONE),
+            reason: AtomicU8::new(0),
         }
     }
     /// Sets the flag; the first reason given wins.
-    fn stop(&self, reason: u8) {
+    fn stop(&self, reason: StopReason) {
         let _ = self
             .reason
-            .compare_exchange(STOP_NONE, reason, Ordering::SeqCst, Ordering::SeqCst);
+            .compare_exchange(0, reason as u8, Ordering::SeqCst, Ordering::SeqCst);
         self.cancel.store(true, Ordering::SeqCst);
     }
-    fn reason(&self) -> u8 {
-        self.reason.load(Ordering::SeqCst)
+    fn reason(&self) -> Option<StopReason> {
+        StopReason::from_u8(self.reason.load(Ordering::SeqCst))
     }
 }
 
@@ -77,7 +103,7 @@ impl Registry {
             .and_then(|m| m.get(fit_id).cloned());
         match r {
             Some(r) => {
-                r.stop(STOP_CANCEL);
+                r.stop(StopReason::Cancel);
                 true
             }
             None => false,
@@ -175,7 +201,7 @@ fn progress_from(p: &FitProgressUpdate) -> Progress {
     }
 }
 
-/// Loads the stored inputs of a fit.
+/// Loads the stored inputs of a fit; the error is the fit's failure reason.
 async fn load_inputs(store: &DynStore, fit: &Fit) -> Result<FitInputs, String> {
     let trace = store
         .get_dataset(&fit.lab_id, &fit.trace_id)
@@ -184,9 +210,14 @@ async fn load_inputs(store: &DynStore, fit: &Fit) -> Result<FitInputs, String> {
         .ok_or("the trace is gone")?;
     let trace_csv = String::from_utf8(trace.raw_body)
         .map_err(|_| "the stored trace is not UTF-8".to_string())?;
-    let experiment_json = trace
-        .experiment
-        .ok_or("the trace has no experiment metadata")?;
+    // Stored validated and canonical at upload; validated again on the way in.
+    let experiment = crate::wire::parse_experiment_json(
+        trace
+            .experiment
+            .as_deref()
+            .ok_or("the trace has no experiment metadata")?,
+    )
+    .map_err(|e| format!("invalid input: {e}"))?;
     let sticking_limits_csv = match &fit.sticking_limits_id {
         Some(id) => {
             let d = store
@@ -203,7 +234,7 @@ async fn load_inputs(store: &DynStore, fit: &Fit) -> Result<FitInputs, String> {
     };
     Ok(FitInputs {
         trace_csv,
-        experiment_json,
+        experiment,
         sticking_limits_csv,
         family: fit.family.clone(),
         seed: fit.seed_u64(),
@@ -211,60 +242,82 @@ async fn load_inputs(store: &DynStore, fit: &Fit) -> Result<FitInputs, String> {
     })
 }
 
-/// Claims one job and runs it to its end. `Ok(None)` when the queue is empty.
-pub async fn run_one_job(ctx: &WorkerContext) -> anyhow::Result<Option<JobOutcome>> {
+fn no_progress() -> Progress {
+    Progress {
+        iterations: 0,
+        evaluations: 0,
+        best_cost: None,
+        phase: None,
+    }
+}
+
+/// What [`claim`] found.
+pub enum Claim {
+    /// The queue is empty.
+    Empty,
+    /// A job claimed and finished without a run (cancelled before its
+    /// claim, given up on, or its inputs are gone or invalid).
+    Finished(JobOutcome),
+    /// A job claimed, with its inputs, to run.
+    Run(Box<(Fit, FitInputs)>),
+}
+
+/// Claims the oldest runnable job and loads its inputs.
+pub async fn claim(ctx: &WorkerContext) -> anyhow::Result<Claim> {
     let store = &ctx.store;
     let Some(fit) = store
         .claim_fit(&ctx.owner, now_ms(), ctx.lease.as_millis() as i64)
         .await?
     else {
-        return Ok(None);
+        return Ok(Claim::Empty);
     };
-    let id = fit.id.clone();
-    tracing::info!(fit_id = %id, attempt = fit.attempts, family = %fit.family, "fit claimed");
-    let zero = Progress {
-        iterations: 0,
-        evaluations: 0,
-        best_cost: None,
-        phase: None,
-    };
-
+    tracing::info!(fit_id = %fit.id, attempt = fit.attempts, family = %fit.family, "fit claimed");
+    let zero = no_progress();
     if fit.cancel_requested {
-        store
-            .finish_fit(
-                &id,
-                &ctx.owner,
-                FitStatus::Cancelled,
-                &zero,
-                Some("cancelled by request"),
-            )
-            .await?;
-        return Ok(Some(JobOutcome::Cancelled { fit_id: id }));
+        let outcome = finish(
+            ctx,
+            &fit.id,
+            FitStatus::Cancelled,
+            &zero,
+            "cancelled by request",
+        )
+        .await?;
+        return Ok(Claim::Finished(outcome));
     }
     if fit.attempts > MAX_ATTEMPTS {
         let reason =
             format!("gave up after {MAX_ATTEMPTS} attempts: the workers running it kept stopping");
-        store
-            .finish_fit(&id, &ctx.owner, FitStatus::Failed, &zero, Some(&reason))
-            .await?;
-        return Ok(Some(JobOutcome::Failed { fit_id: id, reason }));
+        let outcome = finish(ctx, &fit.id, FitStatus::Failed, &zero, &reason).await?;
+        return Ok(Claim::Finished(outcome));
     }
-    let inputs = match load_inputs(store, &fit).await {
-        Ok(i) => i,
+    match load_inputs(store, &fit).await {
+        Ok(inputs) => Ok(Claim::Run(Box::new((fit, inputs)))),
         Err(reason) => {
-            store
-                .finish_fit(&id, &ctx.owner, FitStatus::Failed, &zero, Some(&reason))
-                .await?;
-            return Ok(Some(JobOutcome::Failed { fit_id: id, reason }));
+            let outcome = finish(ctx, &fit.id, FitStatus::Failed, &zero, &reason).await?;
+            Ok(Claim::Finished(outcome))
         }
-    };
+    }
+}
 
+/// How a supervised run ended.
+struct Run {
+    joined: Result<Result<Identification, FitFailure>, tokio::task::JoinError>,
+    /// The last progress the fit reported.
+    progress: Progress,
+    /// Why its flag was set, if it was.
+    stopped: Option<StopReason>,
+}
+
+/// Runs the fit off the runtime while renewing the lease (recording
+/// progress and picking up cancel requests), and stops it at its time
+/// budget or at the end of a shutdown's grace period.
+async fn supervise(ctx: &WorkerContext, fit: &Fit, inputs: FitInputs) -> Run {
+    let store = &ctx.store;
+    let id = fit.id.clone();
     let running = Arc::new(RunningFit::new());
     ctx.registry.insert(&id, running.clone());
     metrics::gauge!("stickslip_fit_workers_busy").increment(1.0);
-    let started = Instant::now();
-    let latest: Arc<Mutex<Progress>> = Arc::new(Mutex::new(zero.clone()));
-
+    let latest: Arc<Mutex<Progress>> = Arc::new(Mutex::new(no_progress()));
     let handle = {
         let running = running.clone();
         let latest = latest.clone();
@@ -278,6 +331,12 @@ pub async fn run_one_job(ctx: &WorkerContext) -> anyhow::Result<Option<JobOutcom
         })
     };
     tokio::pin!(handle);
+    let current = || {
+        latest
+            .lock()
+            .map(|l| l.clone())
+            .unwrap_or_else(|_| no_progress())
+    };
 
     let deadline =
         tokio::time::Instant::now() + Duration::from_millis(fit.time_budget_ms.max(1) as u64);
@@ -295,24 +354,24 @@ pub async fn run_one_job(ctx: &WorkerContext) -> anyhow::Result<Option<JobOutcom
         tokio::select! {
             r = &mut handle => break r,
             _ = ticker.tick() => {
-                let p = latest.lock().map(|l| l.clone()).unwrap_or_else(|_| zero.clone());
+                let p = current();
                 metrics::counter!("stickslip_fit_evaluations_total").increment((p.evaluations - reported_evals).max(0) as u64);
                 reported_evals = reported_evals.max(p.evaluations);
                 let until = now_ms() + ctx.lease.as_millis() as i64;
                 match store.heartbeat(&id, &ctx.owner, &p, until).await {
-                    Ok(hb) if !hb.lease_held => running.stop(STOP_LEASE_LOST),
-                    Ok(hb) if hb.cancel_requested => running.stop(STOP_CANCEL),
+                    Ok(hb) if !hb.lease_held => running.stop(StopReason::LeaseLost),
+                    Ok(hb) if hb.cancel_requested => running.stop(StopReason::Cancel),
                     Ok(_) => {}
                     Err(e) => tracing::warn!(fit_id = %id, error = %e, "heartbeat failed"),
                 }
             }
-            _ = tokio::time::sleep_until(deadline) => running.stop(STOP_TIME_BUDGET),
+            _ = tokio::time::sleep_until(deadline) => running.stop(StopReason::TimeBudget),
             _ = async {
                 match grace_deadline {
                     Some(d) => tokio::time::sleep_until(d).await,
                     None => std::future::pending::<()>().await,
                 }
-            } => running.stop(STOP_SHUTDOWN),
+            } => running.stop(StopReason::Shutdown),
             changed = shutdown.changed(), if grace_deadline.is_none() => {
                 if changed.is_err() || *shutdown.borrow() {
                     grace_deadline = Some(tokio::time::Instant::now() + ctx.shutdown_grace);
@@ -323,100 +382,92 @@ pub async fn run_one_job(ctx: &WorkerContext) -> anyhow::Result<Option<JobOutcom
 
     ctx.registry.remove(&id);
     metrics::gauge!("stickslip_fit_workers_busy").decrement(1.0);
-    let mut progress = latest.lock().map(|l| l.clone()).unwrap_or(zero);
+    let progress = current();
     metrics::counter!("stickslip_fit_evaluations_total")
         .increment((progress.evaluations - reported_evals).max(0) as u64);
-    let elapsed = started.elapsed().as_secs_f64();
+    Run {
+        joined,
+        progress,
+        stopped: running.reason(),
+    }
+}
 
-    let outcome = match joined {
-        Ok(Ok(result)) => {
-            if let Some(e) = result.get("evaluations").and_then(|v| v.as_i64()) {
-                progress.evaluations = progress.evaluations.max(e);
-            }
-            if let Some(c) = result
-                .get("cost")
-                .and_then(|v| v.as_f64())
-                .filter(|c| c.is_finite())
-            {
-                progress.best_cost = Some(c);
+/// Writes how the run ended: the model, a failure, a cancellation, or the
+/// job given back to the queue; nothing when the lease was lost.
+async fn record(ctx: &WorkerContext, fit: &Fit, run: Run) -> anyhow::Result<JobOutcome> {
+    let store = &ctx.store;
+    let id = &fit.id;
+    let mut progress = run.progress;
+    let failed = |reason: String| (FitStatus::Failed, reason);
+    let (status, reason) = match run.joined {
+        Ok(Ok(identification)) => {
+            let result = identification.document(fit.seed_u64());
+            progress.evaluations = progress
+                .evaluations
+                .max(result.evaluations.min(i64::MAX as u64) as i64);
+            if result.cost.is_finite() {
+                progress.best_cost = Some(result.cost);
             }
             progress.phase = Some("done".into());
-            let family = result
-                .get("model")
-                .and_then(|m| m.get("family"))
-                .and_then(|f| f.as_str())
-                .unwrap_or(&fit.family)
-                .to_string();
             let model = NewModel {
                 id: crate::store::new_id(),
                 lab_id: fit.lab_id.clone(),
                 rig_id: fit.rig_id.clone(),
                 fit_id: id.clone(),
-                family,
-                body: result.to_string(),
+                family: identification.report.family.name().to_string(),
+                body: serde_json::to_string(&result)?,
                 created_at_ms: now_ms(),
             };
-            if store
-                .complete_fit(&id, &ctx.owner, &progress, &model)
-                .await?
-            {
-                JobOutcome::Succeeded {
-                    fit_id: id.clone(),
-                    model_id: model.id,
-                }
-            } else {
-                JobOutcome::LeaseLost { fit_id: id.clone() }
-            }
+            return Ok(
+                if store
+                    .complete_fit(id, &ctx.owner, &progress, &model)
+                    .await?
+                {
+                    JobOutcome::Succeeded {
+                        fit_id: id.clone(),
+                        model_id: model.id,
+                    }
+                } else {
+                    JobOutcome::LeaseLost { fit_id: id.clone() }
+                },
+            );
         }
-        Ok(Err(FitFailure::Cancelled)) => match running.reason() {
-            STOP_TIME_BUDGET => {
-                let reason = "time budget exceeded".to_string();
-                finish(ctx, &id, FitStatus::Failed, &progress, &reason).await?
-            }
-            STOP_SHUTDOWN => {
-                if store.release_fit(&id, &ctx.owner).await? {
+        Ok(Err(FitFailure::Cancelled)) => match run.stopped {
+            Some(StopReason::TimeBudget) => failed("time budget exceeded".into()),
+            Some(StopReason::Shutdown) => {
+                return Ok(if store.release_fit(id, &ctx.owner).await? {
                     JobOutcome::Requeued { fit_id: id.clone() }
                 } else {
                     JobOutcome::LeaseLost { fit_id: id.clone() }
-                }
+                });
             }
-            STOP_LEASE_LOST => JobOutcome::LeaseLost { fit_id: id.clone() },
-            _ => {
-                finish(
-                    ctx,
-                    &id,
-                    FitStatus::Cancelled,
-                    &progress,
-                    "cancelled by request",
-                )
-                .await?
+            Some(StopReason::LeaseLost) => return Ok(JobOutcome::LeaseLost { fit_id: id.clone() }),
+            Some(StopReason::Cancel) | None => {
+                (FitStatus::Cancelled, "cancelled by request".to_string())
             }
         },
-        Ok(Err(FitFailure::Invalid(m))) => {
-            finish(
-                ctx,
-                &id,
-                FitStatus::Failed,
-                &progress,
-                &format!("invalid input: {m}"),
-            )
-            .await?
-        }
-        Ok(Err(FitFailure::Failed(m))) => {
-            finish(ctx, &id, FitStatus::Failed, &progress, &m).await?
-        }
+        Ok(Err(FitFailure::Invalid(m))) => failed(format!("invalid input: {m}")),
+        Ok(Err(FitFailure::Failed(m))) => failed(m),
         Err(join) => {
             tracing::error!(fit_id = %id, error = %join, "fit panicked");
-            finish(
-                ctx,
-                &id,
-                FitStatus::Failed,
-                &progress,
-                "internal error: the fit aborted",
-            )
-            .await?
+            failed("internal error: the fit aborted".into())
         }
     };
+    finish(ctx, id, status, &progress, &reason).await
+}
+
+/// Claims one job and runs it to its end. `Ok(None)` when the queue is empty.
+pub async fn run_one_job(ctx: &WorkerContext) -> anyhow::Result<Option<JobOutcome>> {
+    let (fit, inputs) = match claim(ctx).await? {
+        Claim::Empty => return Ok(None),
+        Claim::Finished(outcome) => return Ok(Some(outcome)),
+        Claim::Run(job) => *job,
+    };
+    let started = Instant::now();
+    let run = supervise(ctx, &fit, inputs).await;
+    let evaluations = run.progress.evaluations;
+    let outcome = record(ctx, &fit, run).await?;
+    let elapsed = started.elapsed().as_secs_f64();
     let label = match &outcome {
         JobOutcome::Succeeded { .. } => "succeeded",
         JobOutcome::Failed { .. } => "failed",
@@ -425,7 +476,7 @@ pub async fn run_one_job(ctx: &WorkerContext) -> anyhow::Result<Option<JobOutcom
         JobOutcome::LeaseLost { .. } => "lease_lost",
     };
     metrics::histogram!("stickslip_fit_duration_seconds", "outcome" => label).record(elapsed);
-    tracing::info!(fit_id = %id, outcome = label, elapsed_s = elapsed, evaluations = progress.evaluations, "fit ended");
+    tracing::info!(fit_id = %fit.id, outcome = label, elapsed_s = elapsed, evaluations, "fit ended");
     Ok(Some(outcome))
 }
 

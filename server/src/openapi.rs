@@ -41,7 +41,7 @@ impl Modify for BearerAuth {
     ),
     components(schemas(
         crate::error::Problem, crate::error::FieldError,
-        http::rigs::RigCreate, http::rigs::RigView, http::rigs::RigList,
+        crate::wire::rig::RigCreate, crate::wire::rig::RigView, crate::wire::rig::RigList,
         http::sticking_limits::StickingLimitsUploaded, http::traces::TraceUploaded,
         http::fits::FitCreate, http::fits::FitOptions, http::fits::FitView, http::fits::FitProgressView, http::fits::EffectiveOptions,
         http::models::ModelView, http::models::ModelSummary, http::models::RigModels,

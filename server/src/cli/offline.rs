@@ -14,7 +14,8 @@ use identify::static_friction::{estimate, EstimateOptions};
 use identify::trace::{analyze, AnalysisOptions};
 use serde_json::json;
 
-use crate::pipeline::{analysis_to_json, identification_to_json, identify_rig, parse_trace};
+use crate::pipeline::{identify_rig, parse_trace};
+use crate::wire::analysis::TraceAnalysisDto;
 use crate::wire::{self, WireError};
 
 fn load_experiment(path: &PathBuf) -> anyhow::Result<Experiment> {
@@ -49,7 +50,7 @@ pub fn run_analyze(args: &AnalyzeArgs, out: &mut dyn Write) -> anyhow::Result<()
         &AnalysisOptions::for_quantum(exp.quantization.position_m),
     );
     if args.json {
-        serde_json::to_writer_pretty(&mut *out, &analysis_to_json(&a))?;
+        serde_json::to_writer_pretty(&mut *out, &TraceAnalysisDto::from(&a))?;
         writeln!(out)?;
         return Ok(());
     }
@@ -146,7 +147,7 @@ pub fn run_fit(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<()> {
     )
     .map_err(|e| anyhow!("{}: {}", args.trace.display(), e))?;
     if args.json {
-        serde_json::to_writer_pretty(&mut *out, &identification_to_json(&id, args.seed))?;
+        serde_json::to_writer_pretty(&mut *out, &id.document(args.seed))?;
         writeln!(out)?;
         return Ok(());
     }
@@ -410,7 +411,11 @@ pub fn run_evaluate(args: &EvaluateArgs, out: &mut dyn Write) -> anyhow::Result<
     worst.sort_by(|a, b| b.chi2.total_cmp(&a.chi2));
     writeln!(out, "largest parts of the misfit:")?;
     for g in worst.iter().take(12) {
-        write!(out, "  {:<48} chi2 {:9.2} over {:4}, rms {:.3e}", g.label, g.chi2, g.count, g.rms)?;
+        write!(
+            out,
+            "  {:<48} chi2 {:9.2} over {:4}, rms {:.3e}",
+            g.label, g.chi2, g.count, g.rms
+        )?;
         if let Some(r) = g.rest_error_m {
             write!(out, ", rest {r:+.2e} m")?;
         }

@@ -9,7 +9,8 @@ use identify::static_friction::{
     estimate, EstimateOptions, LevelEstimate, StaticFrictionEstimate, Trend,
 };
 
-use crate::wire::{parse_sticking_limits_csv, static_friction_to_json, WireError};
+use crate::wire::static_friction::StaticFrictionDto;
+use crate::wire::{parse_sticking_limits_csv, WireError};
 
 /// Arguments of `static-friction`.
 #[derive(Debug, Clone, clap::Args)]
@@ -32,7 +33,7 @@ pub fn run(args: &StaticFrictionArgs, out: &mut dyn Write) -> anyhow::Result<()>
     let est = estimate(&rows, &EstimateOptions::default())
         .map_err(|e| anyhow!("{path}: {}", WireError::from(e)))?;
     if args.json {
-        serde_json::to_writer_pretty(&mut *out, &static_friction_to_json(&est))?;
+        serde_json::to_writer_pretty(&mut *out, &StaticFrictionDto::from(&est))?;
         writeln!(out)?;
     } else {
         write_summary(&path, &est, out)?;

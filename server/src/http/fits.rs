@@ -15,10 +15,11 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::{idempotent, rfc3339, ApiJson, Stored};
-use crate::app::AppState;
 use crate::auth::AuthLab;
 use crate::error::{ApiError, Problem};
+use crate::state::AppState;
 use crate::store::{new_id, now_ms, CancelOutcome, Fit, FitStatus, NewFit};
+use crate::wire::fit::FitResultDto;
 
 pub fn router() -> Router<AppState> {
     Router::new()
@@ -106,13 +107,11 @@ pub struct FitView {
     pub failure_reason: Option<String>,
     /// The model, once succeeded: `GET /v1/models/{model_id}`.
     pub model_id: Option<String>,
-    /// The whole fit result once succeeded (model, compensation,
-    /// verification, uncertainty, cost, evaluations, stop_reason, candidates).
-    #[schema(value_type = Option<Object>)]
-    pub result: Option<serde_json::Value>,
+    /// The whole fit result once succeeded.
+    pub result: Option<FitResultDto>,
 }
 
-pub fn fit_view(f: &Fit, result: Option<serde_json::Value>) -> FitView {
+pub fn fit_view(f: &Fit, result: Option<FitResultDto>) -> FitView {
     let status = f.status();
     let elapsed_ms = match (f.started_at_ms, f.finished_at_ms) {
         (Some(s), Some(e)) => e - s,
@@ -159,11 +158,10 @@ async fn load_fit(state: &AppState, lab: &str, id: &str) -> Result<Fit, ApiError
 
 async fn view_with_result(state: &AppState, f: &Fit) -> Result<FitView, ApiError> {
     let result = match &f.model_id {
-        Some(m) => state
-            .store
-            .get_model(&f.lab_id, m)
-            .await?
-            .and_then(|m| serde_json::from_str(&m.body).ok()),
+        Some(m) => match state.store.get_model(&f.lab_id, m).await? {
+            Some(m) => Some(super::from_json_text("fit result", &m.body)?),
+            None => None,
+        },
         None => None,
     };
     Ok(fit_view(f, result))
@@ -187,9 +185,10 @@ fn field(column: &str, message: impl Into<String>) -> ApiError {
     params(("Idempotency-Key" = Option<String>, Header, description = "A retry with the same key and body returns the first 202; no second job is queued.")),
     responses(
         (status = 202, description = "Queued", body = FitView, headers(("Location" = String, description = "/v1/fits/{id}"))),
-        (status = 400, description = "Malformed JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 400, description = "Malformed JSON, or an invalid `Idempotency-Key`", body = Problem, content_type = "application/problem+json"),
         (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such trace or sticking limits in this lab", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "A request with this `Idempotency-Key` is still in progress", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Not application/json", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "Unknown family, a rejected upload, datasets of different rigs, bad options", body = Problem, content_type = "application/problem+json"),
     ),

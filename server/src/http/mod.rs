@@ -9,20 +9,89 @@ pub mod rigs;
 pub mod sticking_limits;
 pub mod traces;
 
+use std::sync::Arc;
+
 use axum::body::Bytes;
 use axum::extract::FromRequest;
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use sha2::{Digest, Sha256};
 
-use crate::app::AppState;
 use crate::error::{ApiError, FieldError};
+use crate::state::{AppState, KnownRig};
 use crate::store::{IdempotencyReservation, Rig};
 
-/// `axum::Json` with problem-document rejections.
-#[derive(Debug, FromRequest)]
-#[from_request(via(axum::Json), rejection(ApiError))]
+/// A JSON request body, read through its type: a malformed document is a
+/// 400 and one that does not fit the type a 422 whose `errors` name the
+/// field (`controller.kp`); not `application/json`: 415.
+#[derive(Debug)]
 pub struct ApiJson<T>(pub T);
+
+impl<T, S> FromRequest<S> for ApiJson<T>
+where
+    T: serde::de::DeserializeOwned,
+    S: Send + Sync,
+{
+    type Rejection = ApiError;
+
+    async fn from_request(req: axum::extract::Request, state: &S) -> Result<Self, ApiError> {
+        let is_json = req
+            .headers()
+            .get(header::CONTENT_TYPE)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|ct| ct.split(';').next())
+            .map(|e| {
+                let e = e.trim().to_ascii_lowercase();
+                e == "application/json" || (e.starts_with("application/") && e.ends_with("+json"))
+            })
+            .unwrap_or(false);
+        if !is_json {
+            return Err(ApiError::unsupported_media_type(
+                "expected `Content-Type: application/json`",
+            ));
+        }
+        let body = Bytes::from_request(req, state).await?;
+        json_body(&body).map(ApiJson)
+    }
+}
+
+/// Reads a JSON body as `T`; see [`ApiJson`].
+pub fn json_body<T: serde::de::DeserializeOwned>(body: &[u8]) -> Result<T, ApiError> {
+    let mut de = serde_json::Deserializer::from_slice(body);
+    let (path, inner) = match serde_path_to_error::deserialize::<_, T>(&mut de) {
+        Ok(v) => match de.end() {
+            Ok(()) => return Ok(v),
+            Err(e) => (".".to_string(), e),
+        },
+        Err(e) => (e.path().to_string(), e.into_inner()),
+    };
+    if !inner.is_data() {
+        return Err(ApiError::new(
+            StatusCode::BAD_REQUEST,
+            "malformed-json",
+            "Malformed JSON",
+            format!("the body is not a JSON document: {inner}"),
+        ));
+    }
+    let message = inner.to_string();
+    let message = match message.rfind(" at line ") {
+        Some(i) => message[..i].to_string(),
+        None => message,
+    };
+    let column = (path != ".").then_some(path);
+    let detail = match &column {
+        Some(c) => format!("field {c}: {message}"),
+        None => message.clone(),
+    };
+    Err(ApiError::invalid_upload(
+        detail,
+        vec![FieldError {
+            line: None,
+            column,
+            message,
+        }],
+    ))
+}
 
 /// RFC 3339 (UTC, milliseconds) from ms since the epoch.
 pub fn rfc3339(ms: i64) -> String {
@@ -282,50 +351,12 @@ pub fn wire_field_error(e: &crate::wire::WireError) -> FieldError {
     }
 }
 
-/// Rigs already read, by id.
-///
-/// Sound because a rig row is immutable: the API and the CLI only ever
-/// insert rigs (no update, no delete; datasets, fits and models reference
-/// them), so a row once read stays exactly what the database holds, in this
-/// process and in any other instance sharing the database. Only rigs that
-/// were found are kept: a rig created a moment ago (here or by another
-/// instance) is never answered as missing. Should rigs ever become editable
-/// or deletable, the handler doing so must also call [`RigCache::forget`].
-#[derive(Default)]
-pub struct RigCache {
-    entries: std::sync::Mutex<std::collections::HashMap<String, std::sync::Arc<Rig>>>,
-}
-
-/// Enough for every rig of a large deployment; past it the map starts over
-/// rather than grow without bound.
-const RIG_CACHE_MAX: usize = 10_000;
-
-impl RigCache {
-    fn get(&self, id: &str) -> Option<std::sync::Arc<Rig>> {
-        self.entries.lock().ok()?.get(id).cloned()
-    }
-    fn put(&self, rig: std::sync::Arc<Rig>) {
-        if let Ok(mut map) = self.entries.lock() {
-            if map.len() >= RIG_CACHE_MAX {
-                map.clear();
-            }
-            map.insert(rig.id.clone(), rig);
-        }
-    }
-    /// Drops a rig, for a change to its row.
-    pub fn forget(&self, id: &str) {
-        if let Ok(mut map) = self.entries.lock() {
-            map.remove(id);
-        }
-    }
-}
-
 /// 404 unless the rig exists and belongs to the lab.
 pub async fn lab_rig(
     state: &AppState,
     lab_id: &str,
     rig_id: &str,
-) -> Result<std::sync::Arc<Rig>, ApiError> {
+) -> Result<Arc<KnownRig>, ApiError> {
     // Rig ids are primary keys, so a cached rig of another lab means this
     // lab has no rig of that id: the same 404 the filtered read gives.
     if let Some(rig) = state.rigs.get(rig_id) {
@@ -335,15 +366,21 @@ pub async fn lab_rig(
             Err(ApiError::not_found("rig"))
         };
     }
-    let rig = std::sync::Arc::new(
-        state
-            .store
-            .get_rig(lab_id, rig_id)
-            .await?
-            .ok_or_else(|| ApiError::not_found("rig"))?,
-    );
+    let row = state
+        .store
+        .get_rig(lab_id, rig_id)
+        .await?
+        .ok_or_else(|| ApiError::not_found("rig"))?;
+    let rig = Arc::new(known_rig(row)?);
     state.rigs.put(rig.clone());
     Ok(rig)
+}
+
+/// A stored rig row, read (a row that does not read is a server fault).
+pub fn known_rig(row: Rig) -> Result<KnownRig, ApiError> {
+    let id = row.id.clone();
+    KnownRig::try_from(row)
+        .map_err(|e| ApiError::internal(format!("the stored defaults of rig {id}: {e}")))
 }
 
 /// How long an upload waits for its derivation before it commits the raw
@@ -416,7 +453,8 @@ pub async fn with_result(
     let outcome = match d.kind.as_str() {
         "sticking_limits" => {
             let body = d.raw_body.clone();
-            blocking(move || sticking_limits::derive_from_body(&body).map(|(_, e)| e)).await?
+            blocking(move || sticking_limits::derive_from_body(&body).map(|e| to_json_text(&e)))
+                .await?
         }
         _ => {
             let rig = lab_rig(state, &d.lab_id, &d.rig_id).await?;
@@ -425,7 +463,7 @@ pub async fn with_result(
         }
     };
     match outcome {
-        Ok(v) => d.derived = Some(v.to_string()),
+        Ok(text) => d.derived = Some(text),
         Err(e) => d.error = Some(serde_json::to_string(&e.problem()).unwrap_or_default()),
     }
     tracing::warn!(dataset_id = %d.id, "an upload had no stored result; recomputed it from its input");
@@ -439,29 +477,33 @@ pub async fn with_result(
 /// The 422 for a stored upload that was rejected, with the located errors
 /// of its rejection when they were stored.
 pub fn rejected(stored_problem: Option<&str>) -> ApiError {
+    #[derive(serde::Deserialize)]
+    struct StoredProblem {
+        #[serde(default)]
+        errors: Vec<FieldError>,
+    }
     let errors = stored_problem
-        .and_then(|p| serde_json::from_str::<serde_json::Value>(p).ok())
-        .and_then(|p| p.get("errors").cloned())
-        .and_then(|e| serde_json::from_value::<Vec<FieldErrorIn>>(e).ok())
-        .unwrap_or_default()
-        .into_iter()
-        .map(|e| FieldError {
-            line: e.line,
-            column: e.column,
-            message: e.message,
-        })
-        .collect();
+        .and_then(|p| serde_json::from_str::<StoredProblem>(p).ok())
+        .map(|p| p.errors)
+        .unwrap_or_default();
     ApiError::invalid_upload(
         "this upload was rejected when it arrived; its raw body is kept",
         errors,
     )
 }
 
-#[derive(serde::Deserialize)]
-struct FieldErrorIn {
-    line: Option<usize>,
-    column: Option<String>,
-    message: String,
+/// A derived document as stored.
+pub fn to_json_text(v: &impl serde::Serialize) -> String {
+    serde_json::to_string(v).expect("plain data serializes")
+}
+
+/// A stored derived document, read back (one that does not read is a
+/// server fault: it was written by this service).
+pub fn from_json_text<T: serde::de::DeserializeOwned>(
+    what: &str,
+    text: &str,
+) -> Result<T, ApiError> {
+    serde_json::from_str(text).map_err(|e| ApiError::internal(format!("the stored {what}: {e}")))
 }
 
 /// Runs CPU work (parsing, analysis) off the async runtime.

@@ -7,10 +7,14 @@ use serde::Serialize;
 use utoipa::ToSchema;
 
 use super::{lab_rig, rfc3339};
-use crate::app::AppState;
 use crate::auth::AuthLab;
 use crate::error::{ApiError, Problem};
+use crate::state::AppState;
 use crate::store::Model;
+use crate::wire::fit::{
+    CandidateDto, CompensationDto, FitResultDto, StopReasonDto, UncertaintyDto, VerificationDto,
+};
+use crate::wire::model::{FamilyDto, FrictionModelDto};
 
 pub fn router() -> Router<AppState> {
     Router::new()
@@ -25,28 +29,22 @@ pub struct ModelView {
     pub rig_id: String,
     pub fit_id: String,
     pub created_at: String,
-    pub family: String,
-    /// SPEC §6 friction model (`family`, `fs_plus_n`, `fs_minus_n`, `alpha_mps`, `slip_plus`, `slip_minus`).
-    #[schema(value_type = Object)]
-    pub model: serde_json::Value,
-    /// Compensator levels for the rig's PD gains: `fs_plus_n`, `fs_minus_n`, `eps_m`, `x_low_m`, `x_high_m`, ...
-    #[schema(value_type = Object)]
-    pub compensation: serde_json::Value,
+    pub family: FamilyDto,
+    /// SPEC §6 friction model: what `POST /v1/rigs/{id}/traces/{trace_id}/evaluate` takes.
+    pub model: FrictionModelDto,
+    /// Compensator levels for the rig's PD gains.
+    pub compensation: CompensationDto,
     /// Simulation of the rig's own sampled PD + compensation on the model (and on the uncertainty's edges).
-    #[schema(value_type = Object)]
-    pub verification: serde_json::Value,
+    pub verification: VerificationDto,
     /// Per-parameter uncertainty; "not identifiable" where the trace cannot pin a parameter down.
-    #[schema(value_type = Object)]
-    pub uncertainty: serde_json::Value,
-    #[schema(value_type = Object)]
-    pub cost: serde_json::Value,
-    #[schema(value_type = Object)]
-    pub evaluations: serde_json::Value,
-    #[schema(value_type = Object)]
-    pub stop_reason: serde_json::Value,
+    pub uncertainty: UncertaintyDto,
+    /// The chosen family's cost (chi-square).
+    pub cost: f64,
+    /// Cost evaluations (simulations) of the fit.
+    pub evaluations: u64,
+    pub stop_reason: StopReasonDto,
     /// Every family fitted (for `auto`), with its criterion.
-    #[schema(value_type = Object)]
-    pub candidates: serde_json::Value,
+    pub candidates: Vec<CandidateDto>,
 }
 
 #[derive(Debug, Clone, Serialize, ToSchema)]
@@ -54,13 +52,10 @@ pub struct ModelSummary {
     pub id: String,
     pub fit_id: String,
     pub created_at: String,
-    pub family: String,
-    #[schema(value_type = Object)]
-    pub model: serde_json::Value,
-    #[schema(value_type = Object)]
-    pub compensation: serde_json::Value,
-    #[schema(value_type = Object)]
-    pub cost: serde_json::Value,
+    pub family: FamilyDto,
+    pub model: FrictionModelDto,
+    pub compensation: CompensationDto,
+    pub cost: f64,
 }
 
 #[derive(Debug, Clone, Serialize, ToSchema)]
@@ -70,31 +65,40 @@ pub struct RigModels {
     pub models: Vec<ModelSummary>,
 }
 
-fn body(m: &Model) -> serde_json::Value {
-    serde_json::from_str(&m.body).unwrap_or_default()
+fn result(m: &Model) -> Result<FitResultDto, ApiError> {
+    super::from_json_text("fit result", &m.body)
 }
 
-fn pick(b: &serde_json::Value, k: &str) -> serde_json::Value {
-    b.get(k).cloned().unwrap_or(serde_json::Value::Null)
-}
-
-pub fn model_view(m: &Model) -> ModelView {
-    let b = body(m);
-    ModelView {
+pub fn model_view(m: &Model) -> Result<ModelView, ApiError> {
+    let r = result(m)?;
+    Ok(ModelView {
         id: m.id.clone(),
         rig_id: m.rig_id.clone(),
         fit_id: m.fit_id.clone(),
         created_at: rfc3339(m.created_at_ms),
-        family: m.family.clone(),
-        model: pick(&b, "model"),
-        compensation: pick(&b, "compensation"),
-        verification: pick(&b, "verification"),
-        uncertainty: pick(&b, "uncertainty"),
-        cost: pick(&b, "cost"),
-        evaluations: pick(&b, "evaluations"),
-        stop_reason: pick(&b, "stop_reason"),
-        candidates: pick(&b, "candidates"),
-    }
+        family: r.model.family,
+        model: r.model,
+        compensation: r.compensation,
+        verification: r.verification,
+        uncertainty: r.uncertainty,
+        cost: r.cost,
+        evaluations: r.evaluations,
+        stop_reason: r.stop_reason,
+        candidates: r.candidates,
+    })
+}
+
+fn model_summary(m: &Model) -> Result<ModelSummary, ApiError> {
+    let r = result(m)?;
+    Ok(ModelSummary {
+        id: m.id.clone(),
+        fit_id: m.fit_id.clone(),
+        created_at: rfc3339(m.created_at_ms),
+        family: r.model.family,
+        model: r.model,
+        compensation: r.compensation,
+        cost: r.cost,
+    })
 }
 
 #[utoipa::path(
@@ -117,7 +121,7 @@ pub async fn get_model(
         .get_model(&auth.lab_id, &id)
         .await?
         .ok_or_else(|| ApiError::not_found("model"))?;
-    Ok(Json(model_view(&m)))
+    Ok(Json(model_view(&m)?))
 }
 
 #[utoipa::path(
@@ -142,20 +146,6 @@ pub async fn rig_models(
         .await?;
     Ok(Json(RigModels {
         rig_id: rig.id.clone(),
-        models: models
-            .iter()
-            .map(|m| {
-                let b = body(m);
-                ModelSummary {
-                    id: m.id.clone(),
-                    fit_id: m.fit_id.clone(),
-                    created_at: rfc3339(m.created_at_ms),
-                    family: m.family.clone(),
-                    model: pick(&b, "model"),
-                    compensation: pick(&b, "compensation"),
-                    cost: pick(&b, "cost"),
-                }
-            })
-            .collect(),
+        models: models.iter().map(model_summary).collect::<Result<_, _>>()?,
     }))
 }

@@ -5,14 +5,13 @@ use axum::http::HeaderMap;
 use axum::response::Response;
 use axum::routing::get;
 use axum::{Json, Router};
-use serde::{Deserialize, Serialize};
-use utoipa::ToSchema;
 
-use super::{idempotent, lab_rig, rfc3339, ApiJson, Stored};
-use crate::app::AppState;
+use super::{idempotent, known_rig, lab_rig, rfc3339, wire_field_error, ApiJson, Stored};
 use crate::auth::AuthLab;
 use crate::error::{ApiError, Problem};
+use crate::state::{AppState, KnownRig};
 use crate::store::{new_id, now_ms, Rig};
+use crate::wire::rig::{RigCreate, RigDefaults, RigList, RigView};
 
 pub fn router() -> Router<AppState> {
     Router::new()
@@ -20,76 +19,15 @@ pub fn router() -> Router<AppState> {
         .route("/v1/rigs/{id}", get(get_rig))
 }
 
-/// A rig and the settings it usually runs with: SPEC §6's experiment
-/// metadata without `initial_state`. Trace uploads without an
-/// `Experiment-Metadata` header use these.
-#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct RigCreate {
-    /// A name for people (not unique).
-    #[schema(example = "cart-1")]
-    pub name: String,
-    #[schema(example = 1.375)]
-    pub mass_kg: f64,
-    /// SPEC §6 `controller`: `law` (pd, pid, compensated), `implementation`
-    /// (sampled, continuous), `kp`, `kd`, `ki`, `rate_hz`,
-    /// `position_filter_samples`, `derivative_filter_samples`, `force_limit_n`, ...
-    #[schema(value_type = Object, example = json!({"law": "pid", "implementation": "sampled", "kp": 20.0, "kd": 0.5, "ki": 40.0, "rate_hz": 200.0, "position_filter_samples": 0, "derivative_filter_samples": 0, "force_limit_n": 7.6}))]
-    pub controller: serde_json::Value,
-    /// SPEC §6 `quantization`: `position_m`, `force_n`, `force_rounding`
-    /// (nearest, floor), `velocity_mps`. 0 or omitted means none.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    #[schema(value_type = Option<Object>, example = json!({"position_m": 0.000245, "force_n": 0.0037, "force_rounding": "floor"}))]
-    pub quantization: Option<serde_json::Value>,
-}
-
-#[derive(Debug, Clone, Serialize, ToSchema)]
-pub struct RigView {
-    pub id: String,
-    pub name: String,
-    pub mass_kg: f64,
-    #[schema(value_type = Object)]
-    pub controller: serde_json::Value,
-    #[schema(value_type = Object)]
-    pub quantization: serde_json::Value,
-    /// RFC 3339.
-    pub created_at: String,
-}
-
-#[derive(Debug, Clone, Serialize, ToSchema)]
-pub struct RigList {
-    pub rigs: Vec<RigView>,
-}
-
-pub fn rig_view(r: &Rig) -> RigView {
-    let d: serde_json::Value = serde_json::from_str(&r.defaults).unwrap_or_default();
+pub fn rig_view(r: &KnownRig) -> RigView {
     RigView {
         id: r.id.clone(),
         name: r.name.clone(),
-        mass_kg: d
-            .get("mass_kg")
-            .and_then(|v| v.as_f64())
-            .unwrap_or(f64::NAN),
-        controller: d.get("controller").cloned().unwrap_or_default(),
-        quantization: d.get("quantization").cloned().unwrap_or_default(),
+        mass_kg: r.defaults.mass_kg,
+        controller: r.defaults.controller.clone(),
+        quantization: r.defaults.quantization.clone(),
         created_at: rfc3339(r.created_at_ms),
     }
-}
-
-/// Validates rig defaults through the SPEC §6 parser and returns their
-/// canonical JSON (`{mass_kg, controller, quantization}`).
-pub fn canonical_defaults(body: &RigCreate) -> Result<serde_json::Value, ApiError> {
-    let mut doc = serde_json::json!({ "mass_kg": body.mass_kg, "controller": body.controller });
-    if let Some(q) = &body.quantization {
-        doc["quantization"] = q.clone();
-    }
-    let exp = crate::wire::parse_experiment_json(&doc.to_string())
-        .map_err(|e| ApiError::invalid_upload(e.to_string(), vec![super::wire_field_error(&e)]))?;
-    let mut canon = crate::wire::experiment_to_json(&exp);
-    if let Some(o) = canon.as_object_mut() {
-        o.remove("initial_state");
-    }
-    Ok(canon)
 }
 
 #[utoipa::path(
@@ -98,10 +36,11 @@ pub fn canonical_defaults(body: &RigCreate) -> Result<serde_json::Value, ApiErro
     params(("Idempotency-Key" = Option<String>, Header, description = "Makes a retry return the first response instead of creating a second rig.")),
     responses(
         (status = 201, description = "Created", body = RigView, headers(("Location" = String, description = "/v1/rigs/{id}"))),
-        (status = 400, description = "Malformed JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 400, description = "Malformed JSON, or an invalid `Idempotency-Key`", body = Problem, content_type = "application/problem+json"),
         (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "A request with this `Idempotency-Key` is still in progress", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Not application/json", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "Invalid settings (the field is named)", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid settings (`errors` names the field), or an `Idempotency-Key` used with another request", body = Problem, content_type = "application/problem+json"),
     ),
     security(("bearer" = []))
 )]
@@ -121,7 +60,7 @@ pub async fn create_rig(
         &headers,
         &[&raw],
         || async move {
-            if body.name.trim().is_empty() || body.name.len() > 200 {
+            if body.name.trim().is_empty() || body.name.chars().count() > 200 {
                 return Err(ApiError::invalid_upload(
                     "name must be 1-200 characters",
                     vec![crate::error::FieldError {
@@ -131,15 +70,24 @@ pub async fn create_rig(
                     }],
                 ));
             }
-            let defaults = canonical_defaults(&body)?;
-            let rig = Rig {
+            let defaults = RigDefaults::validate(&body)
+                .map_err(|e| ApiError::invalid_upload(e.to_string(), vec![wire_field_error(&e)]))?;
+            let rig = KnownRig {
                 id: new_id(),
                 lab_id: lab,
                 name: body.name.trim().to_string(),
-                defaults: defaults.to_string(),
+                defaults,
                 created_at_ms: now_ms(),
             };
-            st.store.insert_rig(&rig).await?;
+            st.store
+                .insert_rig(&Rig {
+                    id: rig.id.clone(),
+                    lab_id: rig.lab_id.clone(),
+                    name: rig.name.clone(),
+                    defaults: super::to_json_text(&rig.defaults),
+                    created_at_ms: rig.created_at_ms,
+                })
+                .await?;
             Ok(Stored::created(
                 rig_view(&rig),
                 format!("/v1/rigs/{}", rig.id),
@@ -162,9 +110,11 @@ pub async fn list_rigs(
     auth: AuthLab,
 ) -> Result<Json<RigList>, ApiError> {
     let rigs = state.store.list_rigs(&auth.lab_id).await?;
-    Ok(Json(RigList {
-        rigs: rigs.iter().map(rig_view).collect(),
-    }))
+    let rigs = rigs
+        .into_iter()
+        .map(|r| known_rig(r).map(|r| rig_view(&r)))
+        .collect::<Result<_, _>>()?;
+    Ok(Json(RigList { rigs }))
 }
 
 #[utoipa::path(

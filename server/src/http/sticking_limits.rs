@@ -14,10 +14,11 @@ use super::{
     blocking, check_rows, idempotent, lab_rig, require_csv, rfc3339, store_upload,
     wire_field_error, Stored,
 };
-use crate::app::AppState;
 use crate::auth::AuthLab;
 use crate::error::{ApiError, Problem};
+use crate::state::AppState;
 use crate::store::{new_id, now_ms, DatasetKind, NewDataset};
+use crate::wire::static_friction::StaticFrictionDto;
 
 pub fn router() -> Router<AppState> {
     Router::new()
@@ -33,18 +34,17 @@ pub struct StickingLimitsUploaded {
     /// Dataset id: pass it as `sticking_limits_id` to `POST /v1/fits`.
     pub id: String,
     pub rig_id: String,
+    /// Always `sticking_limits`.
+    #[schema(example = "sticking_limits")]
     pub kind: String,
     pub rows: usize,
-    /// SPEC §6 static-friction estimate: `rows`, `fs_plus`, `fs_minus` (each
-    /// with `mean_n`, `std_n`, `stderr_n`, `min_n`, `max_n`, `level_n`,
-    /// `bound_n`, `bound_method`, `outliers`, `trend`).
-    #[schema(value_type = Object)]
-    pub estimate: serde_json::Value,
+    /// SPEC §6 static-friction estimate.
+    pub estimate: StaticFrictionDto,
     pub created_at: String,
 }
 
 /// Parses and estimates; the error is a 422 problem naming the line and column.
-pub fn derive_estimate(text: &str) -> Result<(usize, serde_json::Value), ApiError> {
+pub fn derive_estimate(text: &str) -> Result<StaticFrictionDto, ApiError> {
     let rows = crate::wire::parse_sticking_limits_csv(text)
         .map_err(|e| ApiError::invalid_upload(e.to_string(), vec![wire_field_error(&e)]))?;
     let est = identify::static_friction::estimate(
@@ -52,11 +52,11 @@ pub fn derive_estimate(text: &str) -> Result<(usize, serde_json::Value), ApiErro
         &identify::static_friction::EstimateOptions::default(),
     )
     .map_err(|e| ApiError::invalid_upload(e.to_string(), Vec::new()))?;
-    Ok((rows.len(), crate::wire::static_friction_to_json(&est)))
+    Ok(StaticFrictionDto::from(&est))
 }
 
 /// [`derive_estimate`] of a body as sent (which must be UTF-8).
-pub fn derive_from_body(body: &[u8]) -> Result<(usize, serde_json::Value), ApiError> {
+pub fn derive_from_body(body: &[u8]) -> Result<StaticFrictionDto, ApiError> {
     let text = crate::wire::csv_text(body)
         .map_err(|e| ApiError::invalid_upload(e.to_string(), vec![wire_field_error(&e)]))?;
     derive_estimate(text)
@@ -70,11 +70,13 @@ pub fn derive_from_body(body: &[u8]) -> Result<(usize, serde_json::Value), ApiEr
     ),
     request_body(content = String, content_type = "text/csv",
         description = "SPEC §6 sticking limits: header `kp,x_low,x_high` (N/m, m, m), one row per trial, `x_low < 0 < x_high`; columns in any order.",
-        example = "kp,x_low,x_high\n8,-0.221,0.178\n10,-0.171,0.145\n"),
+        example = "kp,x_low,x_high\n8,-0.221,0.178\n10,-0.171,0.145\n12,-0.146,0.121\n"),
     responses(
         (status = 201, description = "Stored; the estimate computed at once", body = StickingLimitsUploaded, headers(("Location" = String, description = "/v1/rigs/{rig}/sticking-limits/{id}"))),
+        (status = 400, description = "An invalid `Idempotency-Key`", body = Problem, content_type = "application/problem+json"),
         (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such rig in this lab", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "A request with this `Idempotency-Key` is still in progress", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Body or row count over the limit", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Not text/csv", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "Invalid table: `errors` names the line and column. The upload is kept.", body = Problem, content_type = "application/problem+json"),
@@ -118,13 +120,12 @@ pub async fn upload(
                 created_at_ms,
             };
             let derive = blocking(move || derive_from_body(&body));
-            let (rows, estimate) =
-                store_upload(&st, &raw, derive, |(_, estimate)| estimate.to_string()).await??;
+            let estimate = store_upload(&st, &raw, derive, super::to_json_text).await??;
             let view = StickingLimitsUploaded {
                 id: id.clone(),
                 rig_id: rig.id.clone(),
                 kind: "sticking_limits".into(),
-                rows,
+                rows: estimate.rows,
                 estimate,
                 created_at: rfc3339(created_at_ms),
             };
@@ -162,12 +163,12 @@ pub async fn get_one(
     let Some(derived) = d.derived else {
         return Err(super::rejected(d.error.as_deref()));
     };
-    let estimate: serde_json::Value = serde_json::from_str(&derived).unwrap_or_default();
+    let estimate: StaticFrictionDto = super::from_json_text("estimate", &derived)?;
     Ok(axum::Json(StickingLimitsUploaded {
         id: d.id,
         rig_id: d.rig_id,
         kind: d.kind,
-        rows: estimate.get("rows").and_then(|r| r.as_u64()).unwrap_or(0) as usize,
+        rows: estimate.rows,
         estimate,
         created_at: rfc3339(d.created_at_ms),
     }))

@@ -20,14 +20,19 @@ use axum::Router;
 use serde::Serialize;
 use utoipa::ToSchema;
 
+use identify::controller::Experiment;
+
 use super::{
     blocking, check_rows, idempotent, lab_rig, require_csv, rfc3339, store_upload,
     wire_field_error, Stored,
 };
-use crate::app::AppState;
 use crate::auth::AuthLab;
 use crate::error::{ApiError, FieldError, Problem};
+use crate::state::AppState;
 use crate::store::{new_id, now_ms, DatasetKind, NewDataset};
+use crate::wire::analysis::TraceAnalysisDto;
+use crate::wire::experiment::{self, ExperimentDto, MetadataError, ResolvedExperiment};
+use crate::wire::rig::RigDefaults;
 
 pub const METADATA_HEADER: &str = "experiment-metadata";
 
@@ -45,38 +50,35 @@ pub struct TraceUploaded {
     /// Trace id: pass it as `trace_id` to `POST /v1/fits`.
     pub id: String,
     pub rig_id: String,
+    /// Always `trace`.
+    #[schema(example = "trace")]
     pub kind: String,
     pub rows: usize,
     /// `header` (merged over the rig's defaults) or `rig_defaults`.
-    pub metadata_source: String,
-    /// The experiment the trace was taken with, as resolved (SPEC §6).
-    #[schema(value_type = Object)]
-    pub experiment: serde_json::Value,
-    /// SPEC §5.2 trace analysis: stick intervals, stick positions and
-    /// breakaway forces per side, dwell times, period, limit cycle or
-    /// converging, possible slip classes.
-    #[schema(value_type = Object)]
-    pub analysis: serde_json::Value,
+    pub metadata_source: MetadataSource,
+    /// The experiment the trace was taken with, as resolved and validated
+    /// (SPEC §6, every setting its controller takes explicit).
+    pub experiment: ExperimentDto,
+    pub analysis: TraceAnalysisDto,
     pub created_at: String,
 }
 
-/// RFC 7396 JSON merge patch.
-pub fn merge_patch(target: &mut serde_json::Value, patch: &serde_json::Value) {
-    match patch {
-        serde_json::Value::Object(p) => {
-            if !target.is_object() {
-                *target = serde_json::Value::Object(Default::default());
-            }
-            let t = target.as_object_mut().expect("object");
-            for (k, v) in p {
-                if v.is_null() {
-                    t.remove(k);
-                } else {
-                    merge_patch(t.entry(k.clone()).or_insert(serde_json::Value::Null), v);
-                }
-            }
+/// Where a trace's experiment metadata came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum MetadataSource {
+    /// The `Experiment-Metadata` header, merged over the rig's defaults.
+    Header,
+    /// The rig's defaults, with no initial state.
+    RigDefaults,
+}
+
+impl MetadataSource {
+    fn of(metadata_raw: Option<&str>) -> Self {
+        match metadata_raw {
+            Some(_) => MetadataSource::Header,
+            None => MetadataSource::RigDefaults,
         }
-        other => *target = other.clone(),
     }
 }
 
@@ -91,112 +93,53 @@ fn metadata_error(message: String) -> ApiError {
     )
 }
 
-/// Settings that only some controllers take (SPEC §6): the key, and whether
-/// a controller of that law and implementation takes it.
-type Takes = fn(&str, &str) -> bool;
-const CONTROLLER_ONLY: [(&str, Takes); 7] = [
-    ("ki", |law, _| law == "pid"),
-    ("fs_plus_tilde_n", |law, _| law == "compensated"),
-    ("fs_minus_tilde_n", |law, _| law == "compensated"),
-    ("rate_hz", |_, imp| imp == "sampled"),
-    ("position_filter_samples", |_, imp| imp == "sampled"),
-    ("derivative_filter_samples", |_, imp| imp == "sampled"),
-    ("step_s", |_, imp| imp == "continuous"),
-];
-
-/// A document whose controller names its `law` or `implementation` stands
-/// for itself: the rig's defaults fill only what it omits, and only with
-/// settings its controller takes (a rig's sampled PID leaves no `rate_hz`
-/// or `ki` in a continuous or compensated controller). Removes from the
-/// defaults those the document's controller would not take.
-fn drop_defaults_of_other_controllers(doc: &mut serde_json::Value, patch: &serde_json::Value) {
-    let Some(pc) = patch.get("controller").and_then(|c| c.as_object()) else {
-        return;
-    };
-    if !pc.contains_key("law") && !pc.contains_key("implementation") {
-        return;
-    }
-    let named = |k: &str| {
-        pc.get(k)
-            .or_else(|| doc.get("controller").and_then(|c| c.get(k)))
-            .and_then(|v| v.as_str())
-            .unwrap_or("")
-            .to_string()
-    };
-    let (law, imp) = (named("law"), named("implementation"));
-    if let Some(dc) = doc.get_mut("controller").and_then(|c| c.as_object_mut()) {
-        for (key, takes) in CONTROLLER_ONLY {
-            if !takes(&law, &imp) && !pc.contains_key(key) {
-                dc.remove(key);
-            }
-        }
-    }
-    // `quantization.velocity_mps` is for a continuous controller only.
-    let patch_gives_velocity = patch
-        .get("quantization")
-        .and_then(|q| q.get("velocity_mps"))
-        .is_some();
-    if imp != "continuous" && !patch_gives_velocity {
-        if let Some(q) = doc.get_mut("quantization").and_then(|q| q.as_object_mut()) {
-            q.remove("velocity_mps");
-        }
-    }
-}
-
-/// The experiment JSON for an upload: the header merged over the rig's defaults.
+/// The experiment of an upload: the header merged over the rig's
+/// defaults, validated (parsed once, here). Its errors name the header, or
+/// the field of the merged document.
 pub fn resolve_experiment(
-    defaults: &str,
+    defaults: &RigDefaults,
     header: Option<&str>,
-) -> Result<serde_json::Value, ApiError> {
-    let mut doc: serde_json::Value = serde_json::from_str(defaults).map_err(ApiError::internal)?;
-    if let Some(h) = header {
-        let patch: serde_json::Value =
-            serde_json::from_str(h).map_err(|e| metadata_error(format!("not valid JSON: {e}")))?;
-        if !patch.is_object() {
-            return Err(metadata_error("expected a JSON object".into()));
+) -> Result<ResolvedExperiment, ApiError> {
+    experiment::resolve_experiment(defaults.experiment(), header).map_err(|e| match e {
+        MetadataError::Patch(m) => metadata_error(m),
+        MetadataError::Merged(e) => {
+            let mut fe = wire_field_error(&e);
+            fe.line = None;
+            ApiError::invalid_upload(
+                format!("Experiment-Metadata (merged over the rig's defaults): {e}"),
+                vec![fe],
+            )
         }
-        drop_defaults_of_other_controllers(&mut doc, &patch);
-        merge_patch(&mut doc, &patch);
-    }
-    Ok(doc)
+    })
 }
 
-/// The analysis of a trace upload (body as sent, experiment as resolved),
-/// or the 422 problem naming what is wrong: what an upload stores, and what
-/// a raw row whose result is missing gets recomputed from.
+/// The analysis of a trace upload (body as sent), or the 422 problem
+/// naming what is wrong: what an upload stores, and what a raw row whose
+/// result is missing gets recomputed from.
 pub fn derive_trace(
     body: &[u8],
-    experiment: serde_json::Value,
+    exp: &Experiment,
     max_rows: usize,
-) -> Result<(serde_json::Value, serde_json::Value), ApiError> {
+) -> Result<TraceAnalysisDto, ApiError> {
     let text = crate::wire::csv_text(body)
         .map_err(|e| ApiError::invalid_upload(e.to_string(), vec![wire_field_error(&e)]))?;
-    let exp_text = experiment.to_string();
-    // Validate the metadata on its own first, so its errors name the header.
-    crate::wire::parse_experiment_json(&exp_text).map_err(|e| {
-        let mut fe = wire_field_error(&e);
-        fe.line = None;
-        ApiError::invalid_upload(
-            format!("Experiment-Metadata (merged over the rig's defaults): {e}"),
-            vec![fe],
-        )
-    })?;
-    crate::pipeline::analyze_trace(text, &exp_text, max_rows)
-        .map(|a| (experiment, a))
+    crate::pipeline::analyze_trace(text, exp, max_rows)
+        .map(|a| TraceAnalysisDto::from(&a))
         .map_err(|e| ApiError::invalid_upload(e.to_string(), vec![wire_field_error(&e)]))
 }
 
-/// What a stored trace's result is, recomputed from its stored input.
+/// A stored trace's result (the analysis' JSON, or its 422), recomputed
+/// from its stored input.
 pub fn rederive(
     d: &crate::store::Dataset,
-    rig_defaults: &str,
+    rig_defaults: &RigDefaults,
     max_rows: usize,
-) -> Result<serde_json::Value, ApiError> {
-    let experiment = match &d.experiment {
-        Some(e) => serde_json::from_str(e).map_err(ApiError::internal)?,
-        None => resolve_experiment(rig_defaults, d.metadata_raw.as_deref())?,
+) -> Result<String, ApiError> {
+    let exp = match &d.experiment {
+        Some(e) => crate::wire::parse_experiment_json(e).map_err(ApiError::internal)?,
+        None => resolve_experiment(rig_defaults, d.metadata_raw.as_deref())?.experiment,
     };
-    derive_trace(&d.raw_body, experiment, max_rows).map(|(_, analysis)| analysis)
+    derive_trace(&d.raw_body, &exp, max_rows).map(|a| super::to_json_text(&a))
 }
 
 #[utoipa::path(
@@ -213,8 +156,10 @@ pub fn rederive(
         example = "t,x,u\n0.00,0.3000,-6.0\n0.01,0.3000,-6.0\n"),
     responses(
         (status = 201, description = "Stored; the analysis computed at once", body = TraceUploaded, headers(("Location" = String, description = "/v1/rigs/{rig}/traces/{id}"))),
+        (status = 400, description = "An invalid `Idempotency-Key` (or `Experiment-Metadata` sent twice)", body = Problem, content_type = "application/problem+json"),
         (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such rig in this lab", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "A request with this `Idempotency-Key` is still in progress", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Body or row count over the limit", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Not text/csv", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "Invalid trace or metadata: `errors` names the line and column (or field). The upload is kept.", body = Problem, content_type = "application/problem+json"),
@@ -271,7 +216,8 @@ pub async fn upload(
             let id = new_id();
             let created_at_ms = now_ms();
             // The raw body (and header) is stored verbatim, whatever the
-            // analysis makes of it: nothing a rig sends is lost.
+            // analysis makes of it: nothing a rig sends is lost. The
+            // experiment is stored as validated, canonical.
             let raw = NewDataset {
                 id: id.clone(),
                 lab_id: lab,
@@ -280,30 +226,34 @@ pub async fn upload(
                 content_type,
                 raw_body: body.to_vec(),
                 metadata_raw: metadata_raw.clone(),
-                experiment: resolved.as_ref().ok().map(|v| v.to_string()),
+                experiment: resolved
+                    .as_ref()
+                    .ok()
+                    .map(|r| super::to_json_text(&r.document)),
                 created_at_ms,
             };
             let derive = async move {
                 match resolved {
                     Err(e) => Err(e),
-                    Ok(experiment) => {
-                        blocking(move || derive_trace(&body, experiment, max_rows)).await
+                    Ok(resolved) => {
+                        blocking(move || {
+                            derive_trace(&body, &resolved.experiment, max_rows)
+                                .map(|a| (resolved.document, a))
+                        })
+                        .await
                     }
                 }
             };
-            let (experiment, analysis) =
-                store_upload(&st, &raw, derive, |(_, analysis)| analysis.to_string()).await??;
+            let (experiment, analysis) = store_upload(&st, &raw, derive, |(_, analysis)| {
+                super::to_json_text(analysis)
+            })
+            .await??;
             let view = TraceUploaded {
                 id: id.clone(),
                 rig_id: rig.id.clone(),
                 kind: "trace".into(),
                 rows,
-                metadata_source: if metadata_raw.is_some() {
-                    "header"
-                } else {
-                    "rig_defaults"
-                }
-                .into(),
+                metadata_source: MetadataSource::of(metadata_raw.as_deref()),
                 experiment,
                 analysis,
                 created_at: rfc3339(created_at_ms),
@@ -342,22 +292,16 @@ pub async fn get_one(
     let Some(derived) = d.derived else {
         return Err(super::rejected(d.error.as_deref()));
     };
+    let experiment: ExperimentDto =
+        super::from_json_text("experiment", d.experiment.as_deref().unwrap_or_default())?;
     Ok(axum::Json(TraceUploaded {
+        rows: super::count_data_rows(&d.raw_body),
+        metadata_source: MetadataSource::of(d.metadata_raw.as_deref()),
+        experiment,
+        analysis: super::from_json_text("analysis", &derived)?,
+        created_at: rfc3339(d.created_at_ms),
         id: d.id,
         rig_id: d.rig_id,
         kind: d.kind,
-        rows: super::count_data_rows(&d.raw_body),
-        metadata_source: if d.metadata_raw.is_some() {
-            "header"
-        } else {
-            "rig_defaults"
-        }
-        .into(),
-        experiment: d
-            .experiment
-            .and_then(|e| serde_json::from_str(&e).ok())
-            .unwrap_or_default(),
-        analysis: serde_json::from_str(&derived).unwrap_or_default(),
-        created_at: rfc3339(d.created_at_ms),
     }))
 }

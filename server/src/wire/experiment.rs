@@ -11,11 +11,12 @@ use identify::controller::{
     ControllerConfig, Experiment, Gains, Implementation, InitialState, Law, Quantization, Rounding,
 };
 use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
 
 use super::WireError;
 
 /// `controller.law`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum LawDto {
     Pd,
@@ -24,7 +25,7 @@ pub enum LawDto {
 }
 
 /// `controller.implementation`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum ImplementationDto {
     Sampled,
@@ -32,7 +33,7 @@ pub enum ImplementationDto {
 }
 
 /// `quantization.force_rounding`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum RoundingDto {
     #[default]
@@ -41,7 +42,7 @@ pub enum RoundingDto {
 }
 
 /// `controller` (gains in N/m, N·s/m, N/(m·s)).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerDto {
     pub law: LawDto,
@@ -75,7 +76,7 @@ pub struct ControllerDto {
 }
 
 /// `quantization`: resolutions (0 or omitted = none).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct QuantizationDto {
     #[serde(default)]
@@ -90,7 +91,7 @@ pub struct QuantizationDto {
 }
 
 /// `initial_state`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct InitialStateDto {
     pub x_m: f64,
@@ -99,7 +100,7 @@ pub struct InitialStateDto {
 }
 
 /// The whole document.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ExperimentDto {
     pub mass_kg: f64,
@@ -336,7 +337,8 @@ impl From<&Experiment> for ExperimentDto {
                 implementation,
                 kp: c.gains.kp,
                 kd: c.gains.kd,
-                ki: Some(c.gains.ki),
+                // Only a PID law takes an integral gain.
+                ki: (c.law == Law::Pid).then_some(c.gains.ki),
                 rate_hz,
                 position_filter_samples: pf,
                 derivative_filter_samples: df,
@@ -369,10 +371,153 @@ pub fn parse_experiment_json(text: &str) -> Result<Experiment, WireError> {
     Experiment::try_from(&dto)
 }
 
-/// The experiment as SPEC §6's JSON, every setting explicit (`ki` is 0 for
-/// PD laws, resolutions of 0 mean none); parses back to the same value.
+/// The experiment as SPEC §6's JSON, every setting its law and
+/// implementation take explicit (resolutions of 0 mean none); parses back
+/// to the same value.
 pub fn experiment_to_json(e: &Experiment) -> serde_json::Value {
     serde_json::to_value(ExperimentDto::from(e)).expect("plain data serializes")
+}
+
+/// An experiment document that has been validated: the core type and its
+/// canonical SPEC §6 form (what is stored and shown).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ResolvedExperiment {
+    pub experiment: Experiment,
+    pub document: ExperimentDto,
+}
+
+impl ResolvedExperiment {
+    pub fn new(experiment: Experiment) -> Self {
+        let document = ExperimentDto::from(&experiment);
+        ResolvedExperiment {
+            experiment,
+            document,
+        }
+    }
+
+    /// Validates a document (errors name the field).
+    pub fn from_document(d: &ExperimentDto) -> Result<Self, WireError> {
+        Experiment::try_from(d).map(Self::new)
+    }
+}
+
+/// Why an `Experiment-Metadata` patch could not be applied.
+#[derive(Debug, Clone, PartialEq)]
+pub enum MetadataError {
+    /// The header itself is not a JSON object.
+    Patch(String),
+    /// The merged document is not valid experiment metadata.
+    Merged(WireError),
+}
+
+/// RFC 7396 JSON merge patch.
+pub fn merge_patch(target: &mut serde_json::Value, patch: &serde_json::Value) {
+    match patch {
+        serde_json::Value::Object(p) => {
+            if !target.is_object() {
+                *target = serde_json::Value::Object(Default::default());
+            }
+            let t = target.as_object_mut().expect("object");
+            for (k, v) in p {
+                if v.is_null() {
+                    t.remove(k);
+                } else {
+                    merge_patch(t.entry(k.clone()).or_insert(serde_json::Value::Null), v);
+                }
+            }
+        }
+        other => *target = other.clone(),
+    }
+}
+
+/// A document whose controller names its `law` or `implementation` stands
+/// for itself: the defaults fill only what it omits, and only with settings
+/// its controller takes (a rig's sampled PID lends no `rate_hz` to a
+/// continuous controller, no `ki` to a compensated one). Clears from the
+/// defaults those the patch's controller would not take.
+fn drop_defaults_of_other_controllers(defaults: &mut ExperimentDto, patch: &serde_json::Value) {
+    let Some(pc) = patch.get("controller").and_then(|c| c.as_object()) else {
+        return;
+    };
+    if !pc.contains_key("law") && !pc.contains_key("implementation") {
+        return;
+    }
+    let given = |k: &str| pc.get(k).and_then(|v| v.as_str());
+    let c = &mut defaults.controller;
+    let law = match given("law") {
+        Some("pd") => LawDto::Pd,
+        Some("pid") => LawDto::Pid,
+        Some("compensated") => LawDto::Compensated,
+        // An unknown law: the merged document's error names it.
+        Some(_) => return,
+        None => c.law,
+    };
+    let imp = match given("implementation") {
+        Some("sampled") => ImplementationDto::Sampled,
+        Some("continuous") => ImplementationDto::Continuous,
+        Some(_) => return,
+        None => c.implementation,
+    };
+    let keep = |key: &str, takes: bool, v: &mut Option<f64>| {
+        if !takes && !pc.contains_key(key) {
+            *v = None;
+        }
+    };
+    let sampled = imp == ImplementationDto::Sampled;
+    keep("ki", law == LawDto::Pid, &mut c.ki);
+    let comp = law == LawDto::Compensated;
+    keep("fs_plus_tilde_n", comp, &mut c.fs_plus_tilde_n);
+    keep("fs_minus_tilde_n", comp, &mut c.fs_minus_tilde_n);
+    keep("rate_hz", sampled, &mut c.rate_hz);
+    keep(
+        "position_filter_samples",
+        sampled,
+        &mut c.position_filter_samples,
+    );
+    keep(
+        "derivative_filter_samples",
+        sampled,
+        &mut c.derivative_filter_samples,
+    );
+    keep("step_s", !sampled, &mut c.step_s);
+    // `quantization.velocity_mps` is for a continuous controller only.
+    let patch_gives_velocity = patch
+        .get("quantization")
+        .and_then(|q| q.get("velocity_mps"))
+        .is_some();
+    if sampled && !patch_gives_velocity {
+        if let Some(q) = defaults.quantization.as_mut() {
+            q.velocity_mps = 0.0;
+        }
+    }
+}
+
+/// The experiment of an upload: `header` (one-line JSON, when sent) read
+/// as a JSON merge patch (RFC 7396) over `defaults`, validated once.
+pub fn resolve_experiment(
+    mut defaults: ExperimentDto,
+    header: Option<&str>,
+) -> Result<ResolvedExperiment, MetadataError> {
+    let Some(h) = header else {
+        return ResolvedExperiment::from_document(&defaults).map_err(MetadataError::Merged);
+    };
+    let patch: serde_json::Value = serde_json::from_str(h)
+        .map_err(|e| MetadataError::Patch(format!("not valid JSON: {e}")))?;
+    if !patch.is_object() {
+        return Err(MetadataError::Patch("expected a JSON object".into()));
+    }
+    drop_defaults_of_other_controllers(&mut defaults, &patch);
+    let mut doc = serde_json::to_value(&defaults).expect("plain data serializes");
+    merge_patch(&mut doc, &patch);
+    let dto: ExperimentDto = serde_path_to_error::deserialize(doc).map_err(|e| {
+        let path = e.path().to_string();
+        MetadataError::Merged(WireError::Json {
+            line: None,
+            column: (path != ".").then_some(path),
+            message: e.into_inner().to_string(),
+        })
+    })?;
+    ResolvedExperiment::from_document(&dto).map_err(MetadataError::Merged)
 }
 
 #[cfg(test)]

@@ -7,16 +7,19 @@
 //! [`WireError`] displays as one sentence that names where the problem is
 //! and what was expected, so the CLI and the API can pass it on as is.
 
+pub mod analysis;
 pub mod evaluation;
 pub mod experiment;
+pub mod fit;
 pub mod model;
+pub mod rig;
 pub mod static_friction;
 pub mod sticking_limits;
 pub mod trace_csv;
 
 mod table;
 
-pub use experiment::{experiment_to_json, parse_experiment_json};
+pub use experiment::{experiment_to_json, parse_experiment_json, ResolvedExperiment};
 pub use model::{model_to_json, parse_model_json};
 pub use static_friction::static_friction_to_json;
 pub use sticking_limits::parse_sticking_limits_csv;

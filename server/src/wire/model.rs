@@ -3,12 +3,13 @@
 
 use identify::friction::{Direction, Family, FrictionModel, SlipCurve};
 use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
 
 use super::experiment::from_json;
 use super::WireError;
 
 /// `family`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum FamilyDto {
     Coulomb,
@@ -41,7 +42,7 @@ impl From<Family> for FamilyDto {
 
 /// `slip_plus` / `slip_minus`: eq. 4.9, `Fd(w) = f0 - df (1 - exp(-w/v0)) + b w`.
 /// `df_n` and `v0_mps` may be omitted (0) for coulomb and stiction.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SlipCurveDto {
     pub f0_n: f64,
@@ -54,8 +55,11 @@ pub struct SlipCurveDto {
 
 /// The model document. `alpha_mps` is required: it changes the physics
 /// (SPEC §2), so a model is never read without it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
+#[schema(example = json!({"family": "stiction", "fs_plus_n": 1.744, "fs_minus_n": -1.439, "alpha_mps": 0.01,
+    "slip_plus": {"f0_n": 1.69, "df_n": 0.0, "v0_mps": 0.1, "b_nspm": 20.0},
+    "slip_minus": {"f0_n": -1.39, "df_n": 0.0, "v0_mps": -0.1, "b_nspm": 3.0}}))]
 pub struct FrictionModelDto {
     pub family: FamilyDto,
     pub fs_plus_n: f64,

@@ -1,54 +1,137 @@
-//! Static-friction estimate JSON (SPEC §6). The contract fields (`rows`,
+//! Static-friction estimate document (SPEC §6). The contract fields (`rows`,
 //! per side `mean_n` .. `trend{slope_n_per_m, p_value, significant}`) keep
 //! their names; the extra fields explain how the numbers were made.
 //! Nothing is rounded: full `f64`.
 
 use identify::static_friction::{LevelEstimate, StaticFrictionEstimate, Trend};
-use serde_json::{json, Value};
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
 
-/// `{ "rows", "fs_plus": {...}, "fs_minus": {...} }`. `outliers` are 0-based
-/// data-row indices (`outlier_lines` the CSV lines, header = line 1).
-pub fn static_friction_to_json(e: &StaticFrictionEstimate) -> Value {
-    json!({
-        "rows": e.rows,
-        "fs_plus": level_to_json(&e.fs_plus),
-        "fs_minus": level_to_json(&e.fs_minus),
-    })
+/// SPEC §6 static-friction estimate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct StaticFrictionDto {
+    pub rows: usize,
+    pub fs_plus: LevelEstimateDto,
+    pub fs_minus: LevelEstimateDto,
 }
 
-fn trend_to_json(t: &Trend, slope_name: &str) -> Value {
-    let mut v = json!({
-        "p_value": t.p_value,
-        "significant": t.significant,
-        "intercept_n": t.intercept_n,
-        "alpha": t.alpha,
-        "against": t.against,
-    });
-    v[slope_name] = json!(t.slope_n_per_m);
-    v
+/// The level against the sticking position (`x_low` for Fs+, `x_high` for Fs-).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct PositionTrendDto {
+    /// N/m.
+    pub slope_n_per_m: f64,
+    pub p_value: f64,
+    pub significant: bool,
+    /// The level at x = 0 (N).
+    pub intercept_n: f64,
+    pub alpha: f64,
+    /// What the level was regressed on.
+    pub against: String,
 }
 
-fn level_to_json(l: &LevelEstimate) -> Value {
-    json!({
-        "mean_n": l.mean_n,
-        "std_n": l.std_n,
-        "stderr_n": l.stderr_n,
-        "min_n": l.min_n,
-        "max_n": l.max_n,
-        "level_n": l.level_n,
-        "bound_n": l.bound_n,
-        "bound_method": l.bound_method,
-        "bound_content": l.bound_content,
-        "bound_confidence": l.bound_confidence,
-        "bound_factor_k": l.bound_factor_k,
-        "outliers": l.outliers,
-        "outlier_lines": l.outliers.iter().map(|i| i + 2).collect::<Vec<_>>(),
-        "outlier_method": l.outlier_method,
-        "trend": l.trend.as_ref().map(|t| trend_to_json(t, "slope_n_per_m")),
-        // Level against kp: the slope is N per (N/m), i.e. metres.
-        "gain_trend": l.gain_trend.as_ref().map(|t| trend_to_json(t, "slope_m")),
-        "levels_n": l.levels_n,
-    })
+/// The level against `kp` (reported, not used).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct GainTrendDto {
+    /// N per (N/m), i.e. metres.
+    pub slope_m: f64,
+    pub p_value: f64,
+    pub significant: bool,
+    pub intercept_n: f64,
+    pub alpha: f64,
+    pub against: String,
+}
+
+/// One static level.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct LevelEstimateDto {
+    pub mean_n: f64,
+    pub std_n: f64,
+    pub stderr_n: f64,
+    pub min_n: f64,
+    pub max_n: f64,
+    /// The level at x = 0 (the position trend's intercept when significant).
+    pub level_n: f64,
+    /// Upper bound of Fs+ (most negative bound of Fs-).
+    pub bound_n: f64,
+    pub bound_method: String,
+    pub bound_content: f64,
+    pub bound_confidence: f64,
+    pub bound_factor_k: f64,
+    /// 0-based data-row indices of the outliers.
+    pub outliers: Vec<usize>,
+    /// Their CSV lines (the header is line 1).
+    pub outlier_lines: Vec<usize>,
+    pub outlier_method: String,
+    /// Null with fewer than 4 usable rows or no spread in position.
+    pub trend: Option<PositionTrendDto>,
+    pub gain_trend: Option<GainTrendDto>,
+    /// The level of every row (N), in row order.
+    pub levels_n: Vec<f64>,
+}
+
+impl From<&StaticFrictionEstimate> for StaticFrictionDto {
+    fn from(e: &StaticFrictionEstimate) -> Self {
+        StaticFrictionDto {
+            rows: e.rows,
+            fs_plus: (&e.fs_plus).into(),
+            fs_minus: (&e.fs_minus).into(),
+        }
+    }
+}
+
+impl From<&Trend> for PositionTrendDto {
+    fn from(t: &Trend) -> Self {
+        PositionTrendDto {
+            slope_n_per_m: t.slope_n_per_m,
+            p_value: t.p_value,
+            significant: t.significant,
+            intercept_n: t.intercept_n,
+            alpha: t.alpha,
+            against: t.against.to_string(),
+        }
+    }
+}
+
+impl From<&Trend> for GainTrendDto {
+    fn from(t: &Trend) -> Self {
+        GainTrendDto {
+            slope_m: t.slope_n_per_m,
+            p_value: t.p_value,
+            significant: t.significant,
+            intercept_n: t.intercept_n,
+            alpha: t.alpha,
+            against: t.against.to_string(),
+        }
+    }
+}
+
+impl From<&LevelEstimate> for LevelEstimateDto {
+    fn from(l: &LevelEstimate) -> Self {
+        LevelEstimateDto {
+            mean_n: l.mean_n,
+            std_n: l.std_n,
+            stderr_n: l.stderr_n,
+            min_n: l.min_n,
+            max_n: l.max_n,
+            level_n: l.level_n,
+            bound_n: l.bound_n,
+            bound_method: l.bound_method.clone(),
+            bound_content: l.bound_content,
+            bound_confidence: l.bound_confidence,
+            bound_factor_k: l.bound_factor_k,
+            outliers: l.outliers.clone(),
+            outlier_lines: l.outliers.iter().map(|i| i + 2).collect(),
+            outlier_method: l.outlier_method.clone(),
+            trend: l.trend.as_ref().map(Into::into),
+            gain_trend: l.gain_trend.as_ref().map(Into::into),
+            levels_n: l.levels_n.clone(),
+        }
+    }
+}
+
+/// The estimate as JSON.
+pub fn static_friction_to_json(e: &StaticFrictionEstimate) -> serde_json::Value {
+    serde_json::to_value(StaticFrictionDto::from(e)).expect("plain data serializes")
 }
 
 #[cfg(test)]
@@ -71,7 +154,7 @@ mod tests {
                 assert!(s[f].is_f64(), "{side}.{f}: {}", s[f]);
             }
             assert!(s["bound_method"].is_string());
-            assert_eq!(s["outliers"], json!([]));
+            assert_eq!(s["outliers"], serde_json::json!([]));
             let t = &s["trend"];
             assert!(t["slope_n_per_m"].is_f64() && t["p_value"].is_f64());
             assert_eq!(t["significant"], false);

@@ -1,0 +1,340 @@
+//! The fit result document: the model, its uncertainty, the compensation,
+//! its verification and every family fitted. What `GET /v1/fits/{id}`
+//! carries as `result`, what a model stores, and what `stickslip fit --json`
+//! prints.
+
+use std::collections::BTreeMap;
+
+use identify::compensation::{Compensation, PdBand, PidRun, PidSummary, RunResult, Verification};
+use identify::fit::{Candidate, FitReport, Goodness, ParamEstimate, StaticLevels, StopReason};
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use super::analysis::TraceAnalysisDto;
+use super::model::{FamilyDto, FrictionModelDto};
+use super::static_friction::StaticFrictionDto;
+
+/// Why the search stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReasonDto {
+    /// Every run's simplex collapsed below the cost tolerance.
+    Converged,
+    /// The evaluation budget ran out first (the best point so far is kept).
+    MaxEvaluations,
+}
+
+impl From<StopReason> for StopReasonDto {
+    fn from(s: StopReason) -> Self {
+        match s {
+            StopReason::Converged => StopReasonDto::Converged,
+            StopReason::MaxEvaluations => StopReasonDto::MaxEvaluations,
+        }
+    }
+}
+
+/// Where the static levels came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+pub enum StaticLevelsDto {
+    #[serde(rename = "fixed from sticking limits")]
+    Fixed,
+    #[serde(rename = "fitted from the trace")]
+    Fitted,
+}
+
+/// One fitted parameter: its value and approximate 95 % interval.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ParamUncertaintyDto {
+    pub value: f64,
+    pub lower: f64,
+    pub upper: f64,
+    /// False where the trace cannot pin the parameter down (`note` says why).
+    pub identifiable: bool,
+    pub note: Option<String>,
+}
+
+/// Per parameter, by its field path in the model (`slip_plus.b_nspm`).
+pub type UncertaintyDto = BTreeMap<String, ParamUncertaintyDto>;
+
+fn uncertainty(ps: &[ParamEstimate]) -> UncertaintyDto {
+    ps.iter()
+        .map(|p| {
+            (
+                p.name.clone(),
+                ParamUncertaintyDto {
+                    value: p.value,
+                    lower: p.lower,
+                    upper: p.upper,
+                    identifiable: p.identifiable,
+                    note: p.note.clone(),
+                },
+            )
+        })
+        .collect()
+}
+
+/// How well the best model reproduces the trace.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct GoodnessDto {
+    pub chi2: f64,
+    pub dof: usize,
+    pub reduced_chi2: f64,
+    /// RMS misfit of the rest positions the slips end at (m).
+    pub rms_stick_position_m: f64,
+    /// RMS misfit of the slips' paths (m).
+    pub rms_path_m: f64,
+    /// RMS misfit of the mean breakaway readings (N).
+    pub rms_breakaway_n: f64,
+}
+
+impl From<&Goodness> for GoodnessDto {
+    fn from(g: &Goodness) -> Self {
+        GoodnessDto {
+            chi2: g.chi2,
+            dof: g.dof,
+            reduced_chi2: g.reduced_chi2,
+            rms_stick_position_m: g.rms_stick_position_m,
+            rms_path_m: g.rms_path_m,
+            rms_breakaway_n: g.rms_breakaway_n,
+        }
+    }
+}
+
+/// The fit of one family.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct CandidateDto {
+    pub family: FamilyDto,
+    pub model: FrictionModelDto,
+    pub cost: f64,
+    /// Akaike information criterion (lowest is chosen).
+    pub aic: f64,
+    pub evaluations: u64,
+    pub stop_reason: StopReasonDto,
+    pub reduced_chi2: f64,
+    pub uncertainty: UncertaintyDto,
+}
+
+impl From<&Candidate> for CandidateDto {
+    fn from(c: &Candidate) -> Self {
+        CandidateDto {
+            family: c.family.into(),
+            model: (&c.model).into(),
+            cost: c.cost,
+            aic: c.aic,
+            evaluations: c.evaluations,
+            stop_reason: c.stop_reason.into(),
+            reduced_chi2: c.goodness.reduced_chi2,
+            uncertainty: uncertainty(&c.parameters),
+        }
+    }
+}
+
+/// Compensator levels for the rig's PD gains.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct CompensationDto {
+    /// `F~s+` (N), applied for x < 0 inside the band.
+    pub fs_plus_n: f64,
+    /// `F~s-` (N), applied for x > 0 inside the band.
+    pub fs_minus_n: f64,
+    /// The smaller of eps+, eps- (m).
+    pub eps_m: f64,
+    /// `x~_L = -F~s+/Kp` (m).
+    pub x_low_m: f64,
+    /// `x~_H = -F~s-/Kp` (m).
+    pub x_high_m: f64,
+    pub kp: f64,
+    /// The smaller margin of a level above its bound (N).
+    pub margin_n: f64,
+    /// Which bounds and levels were used, and both eps.
+    pub basis: String,
+}
+
+impl From<&Compensation> for CompensationDto {
+    fn from(c: &Compensation) -> Self {
+        CompensationDto {
+            fs_plus_n: c.fs_plus_n,
+            fs_minus_n: c.fs_minus_n,
+            eps_m: c.eps_m,
+            x_low_m: c.x_low_m,
+            x_high_m: c.x_high_m,
+            kp: c.kp,
+            margin_n: c.margin_n,
+            basis: c.basis.clone(),
+        }
+    }
+}
+
+/// One simulated run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RunDto {
+    /// Which model: `identified`, or a parameter at an edge of its interval.
+    pub model: String,
+    pub x0_m: f64,
+    pub converged: bool,
+    /// Null when not converged.
+    pub settling_time_s: Option<f64>,
+    pub final_error_m: f64,
+    pub max_abs_force_n: f64,
+    pub sticks: usize,
+}
+
+impl From<&RunResult> for RunDto {
+    fn from(r: &RunResult) -> Self {
+        RunDto {
+            model: r.model_label.clone(),
+            x0_m: r.x0_m,
+            converged: r.converged,
+            settling_time_s: r.settling_time_s,
+            final_error_m: r.final_error_m,
+            max_abs_force_n: r.max_abs_force_n,
+            sticks: r.sticks,
+        }
+    }
+}
+
+/// PD alone: the steady-state error band and the simulated rest positions.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct PdAloneDto {
+    pub x_low_m: f64,
+    pub x_high_m: f64,
+    pub worst_final_error_m: f64,
+    pub runs: Vec<RunDto>,
+}
+
+impl From<&PdBand> for PdAloneDto {
+    fn from(p: &PdBand) -> Self {
+        PdAloneDto {
+            x_low_m: p.x_low_m,
+            x_high_m: p.x_high_m,
+            worst_final_error_m: p.worst_final_error_m,
+            runs: p.runs.iter().map(Into::into).collect(),
+        }
+    }
+}
+
+/// PID on one model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct PidRunDto {
+    pub model: String,
+    pub limit_cycle: bool,
+    pub peak_to_peak_m: Option<f64>,
+    pub period_s: Option<f64>,
+    pub description: String,
+}
+
+impl From<&PidRun> for PidRunDto {
+    fn from(r: &PidRun) -> Self {
+        PidRunDto {
+            model: r.model_label.clone(),
+            limit_cycle: r.limit_cycle,
+            peak_to_peak_m: r.peak_to_peak_m,
+            period_s: r.period_s,
+            description: r.description.clone(),
+        }
+    }
+}
+
+/// PID with the experiment's `ki`, on every model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct PidDto {
+    /// Largest peak-to-peak over the models that keep cycling.
+    pub worst_peak_to_peak_m: Option<f64>,
+    pub runs: Vec<PidRunDto>,
+}
+
+impl From<&PidSummary> for PidDto {
+    fn from(p: &PidSummary) -> Self {
+        PidDto {
+            worst_peak_to_peak_m: p.worst_peak_to_peak_m,
+            runs: p.runs.iter().map(Into::into).collect(),
+        }
+    }
+}
+
+/// The rig's own sampled PD + compensation simulated on the model and on
+/// models at the edges of its uncertainty; PD alone; the PID cycle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct VerificationDto {
+    /// Every compensated run converged.
+    pub converged: bool,
+    pub worst_final_error_m: f64,
+    /// Null if any run did not converge.
+    pub worst_settling_time_s: Option<f64>,
+    /// The compensated runs.
+    pub runs: Vec<RunDto>,
+    pub pd_alone: PdAloneDto,
+    /// Null when the experiment has no integral action.
+    pub pid: Option<PidDto>,
+}
+
+impl From<&Verification> for VerificationDto {
+    fn from(v: &Verification) -> Self {
+        VerificationDto {
+            converged: v.all_converged,
+            worst_final_error_m: v.worst_final_error_m,
+            worst_settling_time_s: v.worst_settling_time_s,
+            runs: v.compensated.iter().map(Into::into).collect(),
+            pd_alone: (&v.pd_alone).into(),
+            pid: v.pid.as_ref().map(Into::into),
+        }
+    }
+}
+
+/// Everything a fit found.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct FitResultDto {
+    /// The chosen family's model.
+    pub model: FrictionModelDto,
+    pub compensation: CompensationDto,
+    pub verification: VerificationDto,
+    /// The chosen family's cost (chi-square).
+    pub cost: f64,
+    /// Cost evaluations (simulations) over every family.
+    pub evaluations: u64,
+    pub iterations: u64,
+    pub stop_reason: StopReasonDto,
+    /// The seed of the multi-start search.
+    pub seed: u64,
+    pub uncertainty: UncertaintyDto,
+    pub goodness: GoodnessDto,
+    pub static_levels: StaticLevelsDto,
+    /// The estimate the static levels were fixed from; null when fitted.
+    pub static_friction: Option<StaticFrictionDto>,
+    /// Every family fitted, best (lowest AIC) first.
+    pub candidates: Vec<CandidateDto>,
+    /// The measured trace's analysis the fit worked from.
+    pub analysis: TraceAnalysisDto,
+    pub notes: Vec<String>,
+}
+
+impl FitResultDto {
+    pub fn new(
+        report: &FitReport,
+        compensation: &Compensation,
+        verification: &Verification,
+        static_friction: Option<StaticFrictionDto>,
+        seed: u64,
+    ) -> Self {
+        let r = report;
+        FitResultDto {
+            model: (&r.model).into(),
+            compensation: compensation.into(),
+            verification: verification.into(),
+            cost: r.cost,
+            evaluations: r.evaluations,
+            iterations: r.iterations,
+            stop_reason: r.stop_reason.into(),
+            seed,
+            uncertainty: uncertainty(&r.parameters),
+            goodness: (&r.goodness).into(),
+            static_levels: match r.static_levels {
+                StaticLevels::Fixed { .. } => StaticLevelsDto::Fixed,
+                StaticLevels::Fitted => StaticLevelsDto::Fitted,
+            },
+            static_friction,
+            candidates: r.candidates.iter().map(Into::into).collect(),
+            analysis: (&r.analysis).into(),
+            notes: r.notes.clone(),
+        }
+    }
+}
