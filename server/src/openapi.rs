@@ -34,7 +34,7 @@ impl Modify for BearerAuth {
     paths(
         http::rigs::create_rig, http::rigs::list_rigs, http::rigs::get_rig,
         http::sticking_limits::upload, http::sticking_limits::get_one,
-        http::traces::upload, http::traces::get_one,
+        http::traces::upload, http::traces::get_one, http::traces::evaluate,
         http::fits::create_fit, http::fits::get_fit, http::fits::fit_events, http::fits::cancel_fit,
         http::models::get_model, http::models::rig_models,
         http::ops::healthz, http::ops::readyz, http::ops::metrics, http::ops::openapi,
@@ -43,6 +43,7 @@ impl Modify for BearerAuth {
         crate::error::Problem, crate::error::FieldError,
         crate::wire::rig::RigCreate, crate::wire::rig::RigView, crate::wire::rig::RigList,
         http::sticking_limits::StickingLimitsUploaded, http::traces::TraceUploaded,
+        crate::wire::evaluation::EvaluationDto,
         http::fits::FitCreate, http::fits::FitOptions, http::fits::FitView, http::fits::FitProgressView, http::fits::EffectiveOptions,
         http::models::ModelView, http::models::ModelSummary, http::models::RigModels,
         http::ops::Health, http::ops::Ready,

@@ -7,6 +7,7 @@ mod support;
 
 mod auth;
 mod errors;
+mod evaluate;
 mod hardening;
 mod idempotency;
 mod jobs;

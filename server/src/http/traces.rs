@@ -21,6 +21,7 @@ use serde::Serialize;
 use utoipa::ToSchema;
 
 use identify::controller::Experiment;
+use identify::friction::FrictionModel;
 
 use super::{
     blocking, check_rows, idempotent, lab_rig, require_csv, rfc3339, store_upload,
@@ -31,7 +32,9 @@ use crate::error::{ApiError, FieldError, Problem};
 use crate::state::AppState;
 use crate::store::{new_id, now_ms, DatasetKind, NewDataset};
 use crate::wire::analysis::TraceAnalysisDto;
+use crate::wire::evaluation::EvaluationDto;
 use crate::wire::experiment::{self, ExperimentDto, MetadataError, ResolvedExperiment};
+use crate::wire::model::FrictionModelDto;
 use crate::wire::rig::RigDefaults;
 
 pub const METADATA_HEADER: &str = "experiment-metadata";
@@ -42,6 +45,10 @@ pub fn router() -> Router<AppState> {
         .route(
             "/v1/rigs/{id}/traces/{trace_id}",
             axum::routing::get(get_one),
+        )
+        .route(
+            "/v1/rigs/{id}/traces/{trace_id}/evaluate",
+            axum::routing::post(evaluate),
         )
 }
 
@@ -304,4 +311,66 @@ pub async fn get_one(
         rig_id: d.rig_id,
         kind: d.kind,
     }))
+}
+
+/// A stored trace of the lab's rig, with its result (404 otherwise).
+async fn lab_trace(
+    state: &AppState,
+    lab_id: &str,
+    rig_id: &str,
+    trace_id: &str,
+) -> Result<crate::store::Dataset, ApiError> {
+    let rig = lab_rig(state, lab_id, rig_id).await?;
+    let d = state
+        .store
+        .get_dataset(lab_id, trace_id)
+        .await?
+        .filter(|d| d.rig_id == rig.id && d.kind == "trace")
+        .ok_or_else(|| ApiError::not_found("trace"))?;
+    super::with_result(state, d).await
+}
+
+#[utoipa::path(
+    post, path = "/v1/rigs/{id}/traces/{trace_id}/evaluate", tag = "models",
+    params(("id" = String, Path, description = "Rig id"), ("trace_id" = String, Path, description = "Trace id")),
+    request_body(content = FrictionModelDto, description = "A SPEC §6 friction model: the `model` of `GET /v1/models/{id}`, or one of your own (e.g. Table 4.11's)."),
+    responses(
+        (status = 200, description = "The model's misfit to the trace, as the fit's cost sees it, by slip and reading", body = EvaluationDto),
+        (status = 400, description = "Malformed JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "No such trace for this rig in this lab", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "Not application/json", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "An invalid model (`errors` names the field), a trace that was rejected, one not taken under a PID law, or one with too few slips", body = Problem, content_type = "application/problem+json"),
+    ),
+    security(("bearer" = []))
+)]
+pub async fn evaluate(
+    State(state): State<AppState>,
+    auth: AuthLab,
+    Path((rig_id, trace_id)): Path<(String, String)>,
+    body: Result<super::ApiJson<FrictionModelDto>, ApiError>,
+) -> Result<axum::Json<EvaluationDto>, ApiError> {
+    // Another lab's ids are a 404 whatever the body.
+    let d = lab_trace(&state, &auth.lab_id, &rig_id, &trace_id).await?;
+    let super::ApiJson(dto) = body?;
+    let model = FrictionModel::try_from(&dto)
+        .map_err(|e| ApiError::invalid_upload(e.to_string(), vec![wire_field_error(&e)]))?;
+    if d.derived.is_none() {
+        return Err(super::rejected(d.error.as_deref()));
+    }
+    let exp = crate::wire::parse_experiment_json(d.experiment.as_deref().unwrap_or_default())
+        .map_err(ApiError::internal)?;
+    let evaluation = blocking(move || {
+        let text = crate::wire::csv_text(&d.raw_body).map_err(ApiError::internal)?;
+        let trace = crate::pipeline::parse_trace(text, usize::MAX).map_err(ApiError::internal)?;
+        identify::fit::evaluate(&trace, &exp, &model).map_err(|e| {
+            let e = crate::wire::WireError::from(e);
+            ApiError::invalid_upload(
+                format!("this trace cannot be evaluated: {e}"),
+                vec![wire_field_error(&e)],
+            )
+        })
+    })
+    .await??;
+    Ok(axum::Json(EvaluationDto::from(&evaluation)))
 }
