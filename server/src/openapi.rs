@@ -62,3 +62,33 @@ pub struct ApiDoc;
 pub fn document() -> utoipa::openapi::OpenApi {
     ApiDoc::openapi()
 }
+
+/// The document as served. utoipa 5 writes a response link's fields in
+/// snake case (`operation_id`, `request_body`); OpenAPI names them in camel
+/// case, which is what clients following links read.
+pub fn document_json() -> serde_json::Value {
+    let mut doc = serde_json::to_value(document()).expect("the document serializes");
+    let paths = doc.get_mut("paths").and_then(|p| p.as_object_mut());
+    for op in paths.into_iter().flat_map(|p| p.values_mut()) {
+        let ops = op.as_object_mut().into_iter().flat_map(|o| o.values_mut());
+        let responses = ops.filter_map(|o| o.get_mut("responses")?.as_object_mut());
+        for response in responses.flat_map(|r| r.values_mut()) {
+            let links = response.get_mut("links").and_then(|l| l.as_object_mut());
+            for link in links.into_iter().flat_map(|l| l.values_mut()) {
+                let Some(link) = link.as_object_mut() else {
+                    continue;
+                };
+                for (snake, camel) in [
+                    ("operation_id", "operationId"),
+                    ("operation_ref", "operationRef"),
+                    ("request_body", "requestBody"),
+                ] {
+                    if let Some(v) = link.remove(snake) {
+                        link.insert(camel.to_string(), v);
+                    }
+                }
+            }
+        }
+    }
+    doc
+}

@@ -19,7 +19,7 @@ use crate::auth::AuthLab;
 use crate::error::{ApiError, Problem};
 use crate::state::AppState;
 use crate::store::{new_id, now_ms, CancelOutcome, Fit, FitStatus, NewFit};
-use crate::wire::fit::FitResultDto;
+use crate::wire::fit::{FamilyChoiceDto, FitResultDto};
 
 pub fn router() -> Router<AppState> {
     Router::new()
@@ -33,17 +33,17 @@ pub fn router() -> Router<AppState> {
 /// can be reproduced).
 pub const DEFAULT_SEED: u64 = 0;
 
-pub const FAMILIES: [&str; 4] = ["auto", "coulomb", "stiction", "exponential"];
-
 #[derive(Debug, Clone, Default, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FitOptions {
-    /// Most cost evaluations (simulations). Capped at the server's budget.
+    /// Most cost evaluations (simulations), at least 1. Capped at the server's budget.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 1)]
     pub max_evaluations: Option<u64>,
-    /// Wall-clock budget in seconds. Capped at the server's budget; a fit
+    /// Wall-clock budget in seconds, over 0. Capped at the server's budget; a fit
     /// that runs out fails with "time budget exceeded".
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(exclusive_minimum = 0.0)]
     pub time_budget_s: Option<f64>,
 }
 
@@ -58,7 +58,7 @@ pub struct FitCreate {
     pub sticking_limits_id: Option<String>,
     /// `auto` (fit every family, pick by an information criterion), `coulomb`, `stiction` or `exponential`.
     #[schema(example = "auto")]
-    pub family: String,
+    pub family: FamilyChoiceDto,
     /// Seed of the multi-start search (default 0). Same inputs and seed, same fit.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub seed: Option<u64>,
@@ -182,9 +182,9 @@ fn field(column: &str, message: impl Into<String>) -> ApiError {
 #[utoipa::path(
     post, path = "/v1/fits", tag = "fits",
     request_body = FitCreate,
-    params(("Idempotency-Key" = Option<String>, Header, description = "A retry with the same key and body returns the first 202; no second job is queued.")),
+    params(("Idempotency-Key" = Option<String>, Header, description = "A retry with the same key and body returns the first 202; no second job is queued.", pattern = "^[!-~]([ -~]{0,253}[!-~])?$", max_length = 255)),
     responses(
-        (status = 202, description = "Queued", body = FitView, headers(("Location" = String, description = "/v1/fits/{id}"))),
+        (status = 202, description = "Queued", body = FitView, headers(("Location" = String, description = "/v1/fits/{id}")), links(("GetFit" = (operation_id = "get_fit", parameters(("id" = "$response.body#/id")))), ("FitEvents" = (operation_id = "fit_events", parameters(("id" = "$response.body#/id")))), ("CancelFit" = (operation_id = "cancel_fit", parameters(("id" = "$response.body#/id")))))),
         (status = 400, description = "Malformed JSON, or an invalid `Idempotency-Key`", body = Problem, content_type = "application/problem+json"),
         (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such trace or sticking limits in this lab", body = Problem, content_type = "application/problem+json"),
@@ -210,15 +210,6 @@ pub async fn create_fit(
         &headers,
         &[&raw],
         || async move {
-            if !FAMILIES.contains(&req.family.as_str()) {
-                return Err(field(
-                    "family",
-                    format!(
-                        "expected one of auto, coulomb, stiction, exponential; got `{}`",
-                        req.family
-                    ),
-                ));
-            }
             let trace = st
                 .store
                 .get_dataset(&lab, &req.trace_id)
@@ -277,7 +268,7 @@ pub async fn create_fit(
                 rig_id: trace.rig_id.clone(),
                 trace_id: trace.id.clone(),
                 sticking_limits_id: req.sticking_limits_id.clone(),
-                family: req.family.clone(),
+                family: req.family.as_str().to_string(),
                 seed: req.seed.unwrap_or(DEFAULT_SEED),
                 max_evaluations: max_evaluations.min(i64::MAX as u64) as i64,
                 time_budget_ms: ((time_budget_s * 1000.0).ceil() as i64).max(1),
@@ -300,7 +291,7 @@ pub async fn create_fit(
     get, path = "/v1/fits/{id}", tag = "fits",
     params(("id" = String, Path, description = "Fit id")),
     responses(
-        (status = 200, description = "Status, progress, and the result or the failure reason", body = FitView),
+        (status = 200, description = "Status, progress, and the result or the failure reason", body = FitView, links(("GetModel" = (operation_id = "get_model", parameters(("id" = "$response.body#/model_id")))))),
         (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such fit in this lab", body = Problem, content_type = "application/problem+json"),
     ),

@@ -199,9 +199,13 @@ where
         .to_str()
         .ok()
         .map(str::trim)
-        .filter(|k| !k.is_empty() && k.len() <= 255)
+        .filter(|k| {
+            !k.is_empty() && k.len() <= 255 && k.bytes().all(|b| (b' '..=b'~').contains(&b))
+        })
         .ok_or_else(|| {
-            ApiError::bad_request("Idempotency-Key must be 1-255 visible ASCII characters")
+            ApiError::bad_request(
+                "Idempotency-Key must be 1-255 printable ASCII characters (spaces inside only)",
+            )
         })?
         .to_string();
     let hash = request_hash(request_parts);

@@ -33,9 +33,9 @@ pub fn rig_view(r: &KnownRig) -> RigView {
 #[utoipa::path(
     post, path = "/v1/rigs", tag = "rigs",
     request_body = RigCreate,
-    params(("Idempotency-Key" = Option<String>, Header, description = "Makes a retry return the first response instead of creating a second rig.")),
+    params(("Idempotency-Key" = Option<String>, Header, description = "Makes a retry return the first response instead of creating a second rig.", pattern = "^[!-~]([ -~]{0,253}[!-~])?$", max_length = 255)),
     responses(
-        (status = 201, description = "Created", body = RigView, headers(("Location" = String, description = "/v1/rigs/{id}"))),
+        (status = 201, description = "Created", body = RigView, headers(("Location" = String, description = "/v1/rigs/{id}")), links(("GetRig" = (operation_id = "get_rig", parameters(("id" = "$response.body#/id")))), ("RigModels" = (operation_id = "rig_models", parameters(("id" = "$response.body#/id")))), ("UploadStickingLimits" = (operation_id = "upload_sticking_limits", parameters(("id" = "$response.body#/id")))), ("UploadTrace" = (operation_id = "upload_trace", parameters(("id" = "$response.body#/id")))))),
         (status = 400, description = "Malformed JSON, or an invalid `Idempotency-Key`", body = Problem, content_type = "application/problem+json"),
         (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
         (status = 409, description = "A request with this `Idempotency-Key` is still in progress", body = Problem, content_type = "application/problem+json"),

@@ -63,16 +63,16 @@ pub fn derive_from_body(body: &[u8]) -> Result<StaticFrictionDto, ApiError> {
 }
 
 #[utoipa::path(
-    post, path = "/v1/rigs/{id}/sticking-limits", tag = "uploads",
+    post, path = "/v1/rigs/{id}/sticking-limits", tag = "uploads", operation_id = "upload_sticking_limits",
     params(
         ("id" = String, Path, description = "Rig id"),
-        ("Idempotency-Key" = Option<String>, Header, description = "A retry with the same key and body returns the first response; no second dataset is stored."),
+        ("Idempotency-Key" = Option<String>, Header, description = "A retry with the same key and body returns the first response; no second dataset is stored.", pattern = "^[!-~]([ -~]{0,253}[!-~])?$", max_length = 255),
     ),
     request_body(content = String, content_type = "text/csv",
         description = "SPEC §6 sticking limits: header `kp,x_low,x_high` (N/m, m, m), one row per trial, `x_low < 0 < x_high`; columns in any order.",
         example = "kp,x_low,x_high\n8,-0.221,0.178\n10,-0.171,0.145\n12,-0.146,0.121\n"),
     responses(
-        (status = 201, description = "Stored; the estimate computed at once", body = StickingLimitsUploaded, headers(("Location" = String, description = "/v1/rigs/{rig}/sticking-limits/{id}"))),
+        (status = 201, description = "Stored; the estimate computed at once", body = StickingLimitsUploaded, headers(("Location" = String, description = "/v1/rigs/{rig}/sticking-limits/{id}")), links(("GetStickingLimits" = (operation_id = "get_sticking_limits", parameters(("id" = "$response.body#/rig_id"), ("dataset_id" = "$response.body#/id")))))),
         (status = 400, description = "An invalid `Idempotency-Key`", body = Problem, content_type = "application/problem+json"),
         (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such rig in this lab", body = Problem, content_type = "application/problem+json"),
@@ -139,7 +139,7 @@ pub async fn upload(
 }
 
 #[utoipa::path(
-    get, path = "/v1/rigs/{id}/sticking-limits/{dataset_id}", tag = "uploads",
+    get, path = "/v1/rigs/{id}/sticking-limits/{dataset_id}", tag = "uploads", operation_id = "get_sticking_limits",
     params(("id" = String, Path, description = "Rig id"), ("dataset_id" = String, Path, description = "Dataset id")),
     responses(
         (status = 200, description = "The stored estimate (as at upload)", body = StickingLimitsUploaded),

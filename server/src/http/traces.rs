@@ -150,19 +150,19 @@ pub fn rederive(
 }
 
 #[utoipa::path(
-    post, path = "/v1/rigs/{id}/traces", tag = "uploads",
+    post, path = "/v1/rigs/{id}/traces", tag = "uploads", operation_id = "upload_trace",
     params(
         ("id" = String, Path, description = "Rig id"),
         ("Experiment-Metadata" = Option<String>, Header,
             description = "One-line JSON: SPEC §6 experiment metadata, read as a JSON merge patch (RFC 7396) over the rig's defaults. Absent: the rig's defaults with no initial state.",
             example = r#"{"initial_state":{"x_m":0.3,"v_mps":0.0}}"#),
-        ("Idempotency-Key" = Option<String>, Header, description = "A retry with the same key, body and metadata returns the first response; no second trace is stored."),
+        ("Idempotency-Key" = Option<String>, Header, description = "A retry with the same key, body and metadata returns the first response; no second trace is stored.", pattern = "^[!-~]([ -~]{0,253}[!-~])?$", max_length = 255),
     ),
     request_body(content = String, content_type = "text/csv",
         description = "SPEC §6 trace: header `t,x,u` (s, m, N) in any order, time strictly increasing, any logging rate.",
-        example = "t,x,u\n0.00,0.3000,-6.0\n0.01,0.3000,-6.0\n"),
+        example = "t,x,u\n0.00,0.3000,-6.0\n0.01,0.3000,-6.0\n0.02,0.3000,-6.0\n"),
     responses(
-        (status = 201, description = "Stored; the analysis computed at once", body = TraceUploaded, headers(("Location" = String, description = "/v1/rigs/{rig}/traces/{id}"))),
+        (status = 201, description = "Stored; the analysis computed at once", body = TraceUploaded, headers(("Location" = String, description = "/v1/rigs/{rig}/traces/{id}")), links(("GetTrace" = (operation_id = "get_trace", parameters(("id" = "$response.body#/rig_id"), ("trace_id" = "$response.body#/id")))), ("EvaluateTrace" = (operation_id = "evaluate_trace", parameters(("id" = "$response.body#/rig_id"), ("trace_id" = "$response.body#/id")))), ("CreateFit" = (operation_id = "create_fit", request_body = json!({"trace_id": "$response.body#/id", "family": "coulomb", "options": {"max_evaluations": 20}}))))),
         (status = 400, description = "An invalid `Idempotency-Key` (or `Experiment-Metadata` sent twice)", body = Problem, content_type = "application/problem+json"),
         (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such rig in this lab", body = Problem, content_type = "application/problem+json"),
@@ -275,7 +275,7 @@ pub async fn upload(
 }
 
 #[utoipa::path(
-    get, path = "/v1/rigs/{id}/traces/{trace_id}", tag = "uploads",
+    get, path = "/v1/rigs/{id}/traces/{trace_id}", tag = "uploads", operation_id = "get_trace",
     params(("id" = String, Path, description = "Rig id"), ("trace_id" = String, Path, description = "Trace id")),
     responses(
         (status = 200, description = "The stored analysis (as at upload)", body = TraceUploaded),
@@ -331,7 +331,7 @@ async fn lab_trace(
 }
 
 #[utoipa::path(
-    post, path = "/v1/rigs/{id}/traces/{trace_id}/evaluate", tag = "models",
+    post, path = "/v1/rigs/{id}/traces/{trace_id}/evaluate", tag = "models", operation_id = "evaluate_trace",
     params(("id" = String, Path, description = "Rig id"), ("trace_id" = String, Path, description = "Trace id")),
     request_body(content = FrictionModelDto, description = "A SPEC §6 friction model: the `model` of `GET /v1/models/{id}`, or one of your own (e.g. Table 4.11's)."),
     responses(

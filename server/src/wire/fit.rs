@@ -33,6 +33,28 @@ impl From<StopReason> for StopReasonDto {
     }
 }
 
+/// The family a fit is asked for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum FamilyChoiceDto {
+    /// Fit every family, pick by an information criterion.
+    Auto,
+    Coulomb,
+    Stiction,
+    Exponential,
+}
+
+impl FamilyChoiceDto {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FamilyChoiceDto::Auto => "auto",
+            FamilyChoiceDto::Coulomb => "coulomb",
+            FamilyChoiceDto::Stiction => "stiction",
+            FamilyChoiceDto::Exponential => "exponential",
+        }
+    }
+}
+
 /// Where the static levels came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 pub enum StaticLevelsDto {
