@@ -405,8 +405,8 @@ async fn record(ctx: &WorkerContext, fit: &Fit, run: Run) -> anyhow::Result<JobO
             progress.evaluations = progress
                 .evaluations
                 .max(result.evaluations.min(i64::MAX as u64) as i64);
-            if result.cost.is_finite() {
-                progress.best_cost = Some(result.cost);
+            if let Some(cost) = result.cost {
+                progress.best_cost = Some(cost);
             }
             progress.phase = Some("done".into());
             let model = NewModel {

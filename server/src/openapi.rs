@@ -44,7 +44,7 @@ impl Modify for BearerAuth {
         crate::wire::rig::RigCreate, crate::wire::rig::RigView, crate::wire::rig::RigList,
         http::sticking_limits::StickingLimitsUploaded, http::traces::TraceUploaded,
         crate::wire::evaluation::EvaluationDto,
-        http::fits::FitCreate, http::fits::FitOptions, http::fits::FitView, http::fits::FitProgressView, http::fits::EffectiveOptions,
+        http::fits::FitCreate, http::fits::FitOptions, http::fits::FitEvent, http::fits::FitView, http::fits::FitProgressView, http::fits::EffectiveOptions,
         http::models::ModelView, http::models::ModelSummary, http::models::RigModels,
         http::ops::Health, http::ops::Ready,
     )),

@@ -338,6 +338,28 @@ pub async fn cancel_fit(
     }
 }
 
+/// One Server-Sent Event of `GET /v1/fits/{id}/events`.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct FitEvent {
+    pub event: FitEventKind,
+    /// Its sequence number in the stream, from 1.
+    pub id: String,
+    /// JSON text: a `FitProgressView` for `progress`, a `FitView` for `status`.
+    #[schema(content_media_type = "application/json")]
+    pub data: String,
+}
+
+/// What a fit event reports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum FitEventKind {
+    /// The search's progress changed (data: `FitProgressView`).
+    Progress,
+    /// The fit's status changed (data: `FitView`); the last event of the stream
+    /// when the status is final.
+    Status,
+}
+
 /// How often the event stream looks at the job.
 const EVENT_POLL: Duration = Duration::from_millis(200);
 
@@ -345,7 +367,7 @@ const EVENT_POLL: Duration = Duration::from_millis(200);
     get, path = "/v1/fits/{id}/events", tag = "fits",
     params(("id" = String, Path, description = "Fit id")),
     responses(
-        (status = 200, description = "`text/event-stream`. Events: `status` (data: the FitView, on every status change), `progress` (data: FitProgressView, when it changes). The stream ends after the `status` event of a final status (succeeded, failed, cancelled).", content_type = "text/event-stream", body = String),
+        (status = 200, description = "`text/event-stream`. Events: `status` (data: the FitView, on every status change), `progress` (data: FitProgressView, when it changes). The stream ends after the `status` event of a final status (succeeded, failed, cancelled).", content_type = "text/event-stream", body = FitEvent),
         (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such fit in this lab", body = Problem, content_type = "application/problem+json"),
     ),

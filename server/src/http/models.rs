@@ -38,8 +38,8 @@ pub struct ModelView {
     pub verification: VerificationDto,
     /// Per-parameter uncertainty; "not identifiable" where the trace cannot pin a parameter down.
     pub uncertainty: UncertaintyDto,
-    /// The chosen family's cost (chi-square).
-    pub cost: f64,
+    /// The chosen family's cost (chi-square); null when the search made no finite evaluation.
+    pub cost: Option<f64>,
     /// Cost evaluations (simulations) of the fit.
     pub evaluations: u64,
     pub stop_reason: StopReasonDto,
@@ -55,7 +55,7 @@ pub struct ModelSummary {
     pub family: FamilyDto,
     pub model: FrictionModelDto,
     pub compensation: CompensationDto,
-    pub cost: f64,
+    pub cost: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize, ToSchema)]

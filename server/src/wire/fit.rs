@@ -75,6 +75,11 @@ pub struct ParamUncertaintyDto {
     pub note: Option<String>,
 }
 
+/// A number, or null where the core has none (not finite).
+fn finite(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
+}
+
 /// Per parameter, by its field path in the model (`slip_plus.b_nspm`).
 pub type UncertaintyDto = BTreeMap<String, ParamUncertaintyDto>;
 
@@ -127,9 +132,10 @@ impl From<&Goodness> for GoodnessDto {
 pub struct CandidateDto {
     pub family: FamilyDto,
     pub model: FrictionModelDto,
-    pub cost: f64,
-    /// Akaike information criterion (lowest is chosen).
-    pub aic: f64,
+    /// Null when the search made no finite evaluation (a tiny budget).
+    pub cost: Option<f64>,
+    /// Akaike information criterion (lowest is chosen); null with `cost`.
+    pub aic: Option<f64>,
     pub evaluations: u64,
     pub stop_reason: StopReasonDto,
     pub reduced_chi2: f64,
@@ -141,8 +147,8 @@ impl From<&Candidate> for CandidateDto {
         CandidateDto {
             family: c.family.into(),
             model: (&c.model).into(),
-            cost: c.cost,
-            aic: c.aic,
+            cost: finite(c.cost),
+            aic: finite(c.aic),
             evaluations: c.evaluations,
             stop_reason: c.stop_reason.into(),
             reduced_chi2: c.goodness.reduced_chi2,
@@ -309,8 +315,9 @@ pub struct FitResultDto {
     pub model: FrictionModelDto,
     pub compensation: CompensationDto,
     pub verification: VerificationDto,
-    /// The chosen family's cost (chi-square).
-    pub cost: f64,
+    /// The chosen family's cost (chi-square); null when the search made no
+    /// finite evaluation (a tiny budget).
+    pub cost: Option<f64>,
     /// Cost evaluations (simulations) over every family.
     pub evaluations: u64,
     pub iterations: u64,
@@ -342,7 +349,7 @@ impl FitResultDto {
             model: (&r.model).into(),
             compensation: compensation.into(),
             verification: verification.into(),
-            cost: r.cost,
+            cost: finite(r.cost),
             evaluations: r.evaluations,
             iterations: r.iterations,
             stop_reason: r.stop_reason.into(),
