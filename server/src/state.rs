@@ -59,7 +59,7 @@ impl TryFrom<Rig> for KnownRig {
 /// process and in any other instance sharing the database. Only rigs that
 /// were found are kept: a rig created a moment ago (here or by another
 /// instance) is never answered as missing. Should rigs ever become editable
-/// or deletable, the handler doing so must also call [`RigCache::forget`].
+/// or deletable, this cache needs an invalidation first.
 #[derive(Default)]
 pub struct RigCache {
     entries: Mutex<HashMap<String, Arc<KnownRig>>>,
@@ -79,12 +79,6 @@ impl RigCache {
                 map.clear();
             }
             map.insert(rig.id.clone(), rig);
-        }
-    }
-    /// Drops a rig, for a change to its row.
-    pub fn forget(&self, id: &str) {
-        if let Ok(mut map) = self.entries.lock() {
-            map.remove(id);
         }
     }
 }

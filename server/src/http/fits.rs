@@ -93,9 +93,7 @@ pub struct FitView {
     pub family: String,
     pub seed: u64,
     pub options: EffectiveOptions,
-    /// queued, running, succeeded, failed or cancelled.
-    #[schema(example = "running")]
-    pub status: String,
+    pub status: FitStatus,
     pub progress: FitProgressView,
     /// How many times a worker claimed it (more than 1 after a worker died or a shutdown re-queued it).
     pub attempts: i64,
@@ -129,7 +127,7 @@ pub fn fit_view(f: &Fit, result: Option<FitResultDto>) -> FitView {
             max_evaluations: f.max_evaluations,
             time_budget_s: f.time_budget_ms as f64 / 1000.0,
         },
-        status: f.status.clone(),
+        status,
         progress: FitProgressView {
             iterations: f.iterations,
             evaluations: f.evaluations,

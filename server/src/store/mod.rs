@@ -110,7 +110,8 @@ pub struct Dataset {
     pub created_at_ms: i64,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+/// Where a fit job is: queued, running, then succeeded, failed or cancelled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum FitStatus {
     Queued,

@@ -371,15 +371,10 @@ pub fn parse_experiment_json(text: &str) -> Result<Experiment, WireError> {
     Experiment::try_from(&dto)
 }
 
-/// The experiment as SPEC §6's JSON, every setting its law and
-/// implementation take explicit (resolutions of 0 mean none); parses back
-/// to the same value.
-pub fn experiment_to_json(e: &Experiment) -> serde_json::Value {
-    serde_json::to_value(ExperimentDto::from(e)).expect("plain data serializes")
-}
-
 /// An experiment document that has been validated: the core type and its
-/// canonical SPEC §6 form (what is stored and shown).
+/// canonical SPEC §6 form (what is stored and shown: every setting its law
+/// and implementation take explicit, resolutions of 0 meaning none; it
+/// parses back to the same experiment).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ResolvedExperiment {
     pub experiment: Experiment,
@@ -573,7 +568,8 @@ mod tests {
                 v_mps: 0.0
             })
         );
-        let back = parse_experiment_json(&experiment_to_json(&e).to_string()).unwrap();
+        let back = parse_experiment_json(&serde_json::to_string(&ExperimentDto::from(&e)).unwrap())
+            .unwrap();
         assert_eq!(back, e);
     }
 
@@ -608,7 +604,8 @@ mod tests {
         );
         assert_eq!(e.quantization.force_rounding, Rounding::Nearest);
         assert_eq!(e.initial_state.unwrap().v_mps, 0.0);
-        let back = parse_experiment_json(&experiment_to_json(&e).to_string()).unwrap();
+        let back = parse_experiment_json(&serde_json::to_string(&ExperimentDto::from(&e)).unwrap())
+            .unwrap();
         assert_eq!(back, e);
     }
 

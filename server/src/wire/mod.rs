@@ -19,9 +19,8 @@ pub mod trace_csv;
 
 mod table;
 
-pub use experiment::{experiment_to_json, parse_experiment_json, ResolvedExperiment};
+pub use experiment::{parse_experiment_json, ResolvedExperiment};
 pub use model::{model_to_json, parse_model_json};
-pub use static_friction::static_friction_to_json;
 pub use sticking_limits::parse_sticking_limits_csv;
 pub use trace_csv::{
     parse_trace_csv, parse_trace_csv_limited, TraceColumns, DEFAULT_MAX_TRACE_ROWS,

@@ -129,11 +129,6 @@ impl From<&LevelEstimate> for LevelEstimateDto {
     }
 }
 
-/// The estimate as JSON.
-pub fn static_friction_to_json(e: &StaticFrictionEstimate) -> serde_json::Value {
-    serde_json::to_value(StaticFrictionDto::from(e)).expect("plain data serializes")
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -144,7 +139,8 @@ mod tests {
     fn table_3_1_in_the_spec_shape() {
         let rows =
             parse_sticking_limits_csv(include_str!("../../../examples/table-3-1.csv")).unwrap();
-        let v = static_friction_to_json(&estimate(&rows, &EstimateOptions::default()).unwrap());
+        let est = estimate(&rows, &EstimateOptions::default()).unwrap();
+        let v = serde_json::to_value(StaticFrictionDto::from(&est)).unwrap();
         assert_eq!(v["rows"], 10);
         for side in ["fs_plus", "fs_minus"] {
             let s = &v[side];
