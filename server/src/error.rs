@@ -355,11 +355,27 @@ impl From<JsonRejection> for ApiError {
     }
 }
 
+/// The request body did not arrive in time.
+#[derive(Debug, Clone, Copy)]
+pub struct BodyTimeout(pub std::time::Duration);
+
+impl std::fmt::Display for BodyTimeout {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "the request body did not arrive within {} s",
+            self.0.as_secs_f64()
+        )
+    }
+}
+
+impl std::error::Error for BodyTimeout {}
+
 /// The body timeout in an error's chain of sources, if it is there.
-fn body_timeout(e: &(dyn std::error::Error + 'static)) -> Option<crate::serve::BodyTimeout> {
+fn body_timeout(e: &(dyn std::error::Error + 'static)) -> Option<BodyTimeout> {
     let mut cur = Some(e);
     while let Some(e) = cur {
-        if let Some(t) = e.downcast_ref::<crate::serve::BodyTimeout>() {
+        if let Some(t) = e.downcast_ref::<BodyTimeout>() {
             return Some(*t);
         }
         cur = e.source();

@@ -1,5 +1,6 @@
 //! The OpenAPI 3.1 document, generated with utoipa from the handlers'
-//! annotations and served at `GET /openapi.json`.
+//! annotations, and its route `GET /openapi.json` (here, so that the
+//! handlers do not import the document that lists them).
 
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::{Modify, OpenApi};
@@ -37,7 +38,7 @@ impl Modify for BearerAuth {
         http::traces::upload, http::traces::get_one, http::traces::evaluate,
         http::fits::create_fit, http::fits::get_fit, http::fits::fit_events, http::fits::cancel_fit,
         http::models::get_model, http::models::rig_models,
-        http::ops::healthz, http::ops::readyz, http::ops::metrics, http::ops::openapi,
+        http::ops::healthz, http::ops::readyz, http::ops::metrics, serve_document,
     ),
     components(schemas(
         crate::error::Problem, crate::error::FieldError,
@@ -58,6 +59,17 @@ impl Modify for BearerAuth {
     )
 )]
 pub struct ApiDoc;
+
+/// `GET /openapi.json`.
+pub fn router<S: Clone + Send + Sync + 'static>() -> axum::Router<S> {
+    axum::Router::new().route("/openapi.json", axum::routing::get(serve_document))
+}
+
+#[utoipa::path(get, path = "/openapi.json", tag = "ops",
+    responses((status = 200, description = "This document", content_type = "application/json", body = Object)))]
+pub async fn serve_document() -> axum::Json<serde_json::Value> {
+    axum::Json(document_json())
+}
 
 pub fn document() -> utoipa::openapi::OpenApi {
     ApiDoc::openapi()

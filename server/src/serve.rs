@@ -208,28 +208,12 @@ impl AsyncWrite for ProblemIo {
 
 /// A request body that must have arrived by a deadline (counted from the end
 /// of the request's head); past it, reading the body fails with
-/// [`BodyTimeout`], which the extractors answer with 408.
+/// [`crate::error::BodyTimeout`], which the extractors answer with 408.
 pub struct DeadlineBody {
     inner: axum::body::Body,
     sleep: Pin<Box<tokio::time::Sleep>>,
     timeout: Duration,
 }
-
-/// The request body did not arrive in time.
-#[derive(Debug, Clone, Copy)]
-pub struct BodyTimeout(pub Duration);
-
-impl std::fmt::Display for BodyTimeout {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "the request body did not arrive within {} s",
-            self.0.as_secs_f64()
-        )
-    }
-}
-
-impl std::error::Error for BodyTimeout {}
 
 impl http_body::Body for DeadlineBody {
     type Data = axum::body::Bytes;
@@ -243,7 +227,9 @@ impl http_body::Body for DeadlineBody {
             return Poll::Ready(frame);
         }
         match self.sleep.as_mut().poll(cx) {
-            Poll::Ready(()) => Poll::Ready(Some(Err(axum::Error::new(BodyTimeout(self.timeout))))),
+            Poll::Ready(()) => Poll::Ready(Some(Err(axum::Error::new(crate::error::BodyTimeout(
+                self.timeout,
+            ))))),
             Poll::Pending => Poll::Pending,
         }
     }

@@ -1,5 +1,5 @@
-//! Unauthenticated operations endpoints: `/healthz`, `/readyz`, `/metrics`,
-//! `/openapi.json`.
+//! Unauthenticated operations endpoints: `/healthz`, `/readyz`, `/metrics`
+//! (`/openapi.json` is served by [`crate::openapi`]).
 
 use axum::extract::State;
 use axum::http::{header, StatusCode};
@@ -17,7 +17,6 @@ pub fn router() -> Router<AppState> {
         .route("/healthz", get(healthz))
         .route("/readyz", get(readyz))
         .route("/metrics", get(metrics))
-        .route("/openapi.json", get(openapi))
 }
 
 #[derive(Debug, Serialize, ToSchema)]
@@ -84,10 +83,4 @@ pub async fn metrics(State(state): State<AppState>) -> Response {
         state.metrics.render(),
     )
         .into_response()
-}
-
-#[utoipa::path(get, path = "/openapi.json", tag = "ops",
-    responses((status = 200, description = "This document", content_type = "application/json", body = Object)))]
-pub async fn openapi() -> Json<serde_json::Value> {
-    Json(crate::openapi::document_json())
 }
