@@ -1,11 +1,20 @@
 #!/usr/bin/env bash
-# Load benchmark: a release build on SQLite, 64 concurrent clients uploading
-# (1) a 1920-row trace, (2) Table 3.1's sticking limits. Reports uploads/s
-# and p50/p99 latency. Targets only 127.0.0.1; every run is bounded in time.
+# Load benchmark: a release build on SQLite (or the PostgreSQL database
+# given), 64 concurrent clients uploading (1) a 1920-row trace, (2) Table
+# 3.1's sticking limits. Reports uploads/s and p50/p99 latency. Targets only
+# 127.0.0.1; every run is bounded in time.
 #
-#   bash scripts/load/run.sh [CLIENTS=64] [SECONDS=15]
+#   bash scripts/load/run.sh [--database-url postgres://...] [CLIENTS=64] [SECONDS=15]
+#
+# On PostgreSQL the run gets a schema of its own in that database (dropped
+# at the end), so that it starts empty and leaves nothing behind.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+DATABASE_URL_ARG=""
+if [ "${1:-}" = "--database-url" ]; then
+    DATABASE_URL_ARG="${2:?--database-url needs a URL}"
+    shift 2
+fi
 CLIENTS="${1:-64}"
 SECONDS_PER_RUN="${2:-15}"
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-target}"
@@ -16,13 +25,31 @@ LOAD="$CARGO_TARGET_DIR/release/examples/load"
 
 WORK="$(mktemp -d)"
 SERVER_PID=""
+PG_SCHEMA=""
 cleanup() {
     if [ -n "$SERVER_PID" ]; then kill -TERM "$SERVER_PID" 2>/dev/null || true; wait "$SERVER_PID" 2>/dev/null || true; fi
+    if [ -n "$PG_SCHEMA" ]; then psql "$DATABASE_URL_ARG" -qc "DROP SCHEMA IF EXISTS $PG_SCHEMA CASCADE" >/dev/null 2>&1 || true; fi
     rm -rf "$WORK"
 }
 trap cleanup EXIT
 
-DB="sqlite://$WORK/load.sqlite"
+case "$DATABASE_URL_ARG" in
+    "")
+        DB="sqlite://$WORK/load.sqlite"
+        BACKEND="SQLite WAL"
+        ;;
+    postgres://* | postgresql://*)
+        PG_SCHEMA="load_$$_$(date +%s)"
+        psql "$DATABASE_URL_ARG" -qc "CREATE SCHEMA $PG_SCHEMA" >/dev/null
+        case "$DATABASE_URL_ARG" in *\?*) SEP='&' ;; *) SEP='?' ;; esac
+        DB="${DATABASE_URL_ARG}${SEP}options=-c%20search_path%3D${PG_SCHEMA}"
+        BACKEND="PostgreSQL, schema $PG_SCHEMA"
+        ;;
+    *)
+        DB="$DATABASE_URL_ARG"
+        BACKEND="SQLite $DB"
+        ;;
+esac
 TOKEN="$("$BIN" token create --lab load --database-url "$DB" 2>/dev/null | tail -1)"
 STICKSLIP_LOG_FORMAT=json RUST_LOG=warn "$BIN" serve --bind 127.0.0.1:0 --database-url "$DB" >"$WORK/out" 2>"$WORK/err" &
 SERVER_PID=$!
@@ -56,7 +83,7 @@ run() { # label url file
 
 TRACE=examples/trace-rig-8hz.csv
 ROWS=$(( $(grep -cv '^\s*$' "$TRACE") - 1 ))
-echo "server $BASE (SQLite WAL), $CLIENTS clients, ${SECONDS_PER_RUN}s per run, $(nproc) cores"
+echo "server $BASE ($BACKEND), $CLIENTS clients, ${SECONDS_PER_RUN}s per run, $(nproc) cores"
 echo "load average before: $(cut -d' ' -f1-3 /proc/loadavg) (other work on the machine skews the figures)"
 run "trace uploads ($ROWS rows):" "$BASE/v1/rigs/$RIG/traces" "$TRACE"
 run "sticking-limit uploads (10 rows):" "$BASE/v1/rigs/$RIG/sticking-limits" examples/table-3-1.csv

@@ -81,23 +81,27 @@ fn finite(x: f64) -> Option<f64> {
 }
 
 /// Per parameter, by its field path in the model (`slip_plus.b_nspm`).
-pub type UncertaintyDto = BTreeMap<String, ParamUncertaintyDto>;
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(transparent)]
+pub struct UncertaintyDto(pub BTreeMap<String, ParamUncertaintyDto>);
 
 fn uncertainty(ps: &[ParamEstimate]) -> UncertaintyDto {
-    ps.iter()
-        .map(|p| {
-            (
-                p.name.clone(),
-                ParamUncertaintyDto {
-                    value: p.value,
-                    lower: p.lower,
-                    upper: p.upper,
-                    identifiable: p.identifiable,
-                    note: p.note.clone(),
-                },
-            )
-        })
-        .collect()
+    UncertaintyDto(
+        ps.iter()
+            .map(|p| {
+                (
+                    p.name.clone(),
+                    ParamUncertaintyDto {
+                        value: p.value,
+                        lower: p.lower,
+                        upper: p.upper,
+                        identifiable: p.identifiable,
+                        note: p.note.clone(),
+                    },
+                )
+            })
+            .collect(),
+    )
 }
 
 /// How well the best model reproduces the trace.
