@@ -15,10 +15,11 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::{idempotent, rfc3339, ApiJson, Stored};
-use crate::app::AppState;
 use crate::auth::AuthLab;
 use crate::error::{ApiError, Problem};
+use crate::state::AppState;
 use crate::store::{new_id, now_ms, CancelOutcome, Fit, FitStatus, NewFit};
+use crate::wire::fit::{FamilyChoiceDto, FitResultDto};
 
 pub fn router() -> Router<AppState> {
     Router::new()
@@ -32,26 +33,17 @@ pub fn router() -> Router<AppState> {
 /// can be reproduced).
 pub const DEFAULT_SEED: u64 = 0;
 
-pub const FAMILIES: [&str; 5] = ["auto", "coulomb", "stiction", "exponential", "general"];
-
-/// OpenAPI: the `family` a fit may ask for, as an enum of [`FAMILIES`].
-pub(crate) fn fit_family_schema() -> utoipa::openapi::Object {
-    utoipa::openapi::ObjectBuilder::new()
-        .schema_type(utoipa::openapi::schema::Type::String)
-        .enum_values(Some(FAMILIES))
-        .examples(["auto"])
-        .build()
-}
-
 #[derive(Debug, Clone, Default, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FitOptions {
-    /// Most cost evaluations (simulations). Capped at the server's budget.
+    /// Most cost evaluations (simulations), at least 1. Capped at the server's budget.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 1)]
     pub max_evaluations: Option<u64>,
-    /// Wall-clock budget in seconds. Capped at the server's budget; a fit
+    /// Wall-clock budget in seconds, over 0. Capped at the server's budget; a fit
     /// that runs out fails with "time budget exceeded".
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(exclusive_minimum = 0.0)]
     pub time_budget_s: Option<f64>,
 }
 
@@ -65,8 +57,8 @@ pub struct FitCreate {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sticking_limits_id: Option<String>,
     /// `auto` (fit every family, pick by an information criterion), `coulomb`, `stiction`, `exponential` or `general`.
-    #[schema(schema_with = fit_family_schema)]
-    pub family: String,
+    #[schema(example = "auto")]
+    pub family: FamilyChoiceDto,
     /// Seed of the multi-start search (default 0). Same inputs and seed, same fit.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub seed: Option<u64>,
@@ -99,13 +91,11 @@ pub struct FitView {
     pub trace_id: String,
     pub sticking_limits_id: Option<String>,
     /// The family asked for (`auto` or one family).
-    #[schema(schema_with = fit_family_schema)]
+    #[schema(value_type = FamilyChoiceDto)]
     pub family: String,
     pub seed: u64,
     pub options: EffectiveOptions,
-    /// queued, running, succeeded, failed or cancelled.
-    #[schema(example = "running")]
-    pub status: String,
+    pub status: FitStatus,
     pub progress: FitProgressView,
     /// How many times a worker claimed it (more than 1 after a worker died or a shutdown re-queued it).
     pub attempts: i64,
@@ -117,13 +107,11 @@ pub struct FitView {
     pub failure_reason: Option<String>,
     /// The model, once succeeded: `GET /v1/models/{model_id}`.
     pub model_id: Option<String>,
-    /// The whole fit result once succeeded (model, compensation,
-    /// verification, uncertainty, cost, evaluations, stop_reason, candidates).
-    #[schema(value_type = Option<Object>)]
-    pub result: Option<serde_json::Value>,
+    /// The whole fit result once succeeded.
+    pub result: Option<FitResultDto>,
 }
 
-pub fn fit_view(f: &Fit, result: Option<serde_json::Value>) -> FitView {
+pub fn fit_view(f: &Fit, result: Option<FitResultDto>) -> FitView {
     let status = f.status();
     let elapsed_ms = match (f.started_at_ms, f.finished_at_ms) {
         (Some(s), Some(e)) => e - s,
@@ -141,7 +129,7 @@ pub fn fit_view(f: &Fit, result: Option<serde_json::Value>) -> FitView {
             max_evaluations: f.max_evaluations,
             time_budget_s: f.time_budget_ms as f64 / 1000.0,
         },
-        status: f.status.clone(),
+        status,
         progress: FitProgressView {
             iterations: f.iterations,
             evaluations: f.evaluations,
@@ -170,11 +158,10 @@ async fn load_fit(state: &AppState, lab: &str, id: &str) -> Result<Fit, ApiError
 
 async fn view_with_result(state: &AppState, f: &Fit) -> Result<FitView, ApiError> {
     let result = match &f.model_id {
-        Some(m) => state
-            .store
-            .get_model(&f.lab_id, m)
-            .await?
-            .and_then(|m| serde_json::from_str(&m.body).ok()),
+        Some(m) => match state.store.get_model(&f.lab_id, m).await? {
+            Some(m) => Some(super::from_json_text("fit result", &m.body)?),
+            None => None,
+        },
         None => None,
     };
     Ok(fit_view(f, result))
@@ -195,12 +182,13 @@ fn field(column: &str, message: impl Into<String>) -> ApiError {
 #[utoipa::path(
     post, path = "/v1/fits", tag = "fits",
     request_body = FitCreate,
-    params(("Idempotency-Key" = Option<String>, Header, description = "A retry with the same key and body returns the first 202; no second job is queued.")),
+    params(("Idempotency-Key" = Option<String>, Header, description = "A retry with the same key and body returns the first 202; no second job is queued.", pattern = "^[!-~]([ -~]{0,253}[!-~])?$", max_length = 255)),
     responses(
-        (status = 202, description = "Queued", body = FitView, headers(("Location" = String, description = "/v1/fits/{id}"))),
-        (status = 400, description = "Malformed JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 202, description = "Queued", body = FitView, headers(("Location" = String, description = "/v1/fits/{id}")), links(("GetFit" = (operation_id = "get_fit", parameters(("id" = "$response.body#/id")))), ("FitEvents" = (operation_id = "fit_events", parameters(("id" = "$response.body#/id")))), ("CancelFit" = (operation_id = "cancel_fit", parameters(("id" = "$response.body#/id")))))),
+        (status = 400, description = "Malformed JSON, or an invalid `Idempotency-Key`", body = Problem, content_type = "application/problem+json"),
         (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such trace or sticking limits in this lab", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "A request with this `Idempotency-Key` is still in progress", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Not application/json", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "Unknown family, a rejected upload, datasets of different rigs, bad options", body = Problem, content_type = "application/problem+json"),
     ),
@@ -222,15 +210,6 @@ pub async fn create_fit(
         &headers,
         &[&raw],
         || async move {
-            if !FAMILIES.contains(&req.family.as_str()) {
-                return Err(field(
-                    "family",
-                    format!(
-                        "expected one of auto, coulomb, stiction, exponential, general; got `{}`",
-                        req.family
-                    ),
-                ));
-            }
             let trace = st
                 .store
                 .get_dataset(&lab, &req.trace_id)
@@ -289,7 +268,7 @@ pub async fn create_fit(
                 rig_id: trace.rig_id.clone(),
                 trace_id: trace.id.clone(),
                 sticking_limits_id: req.sticking_limits_id.clone(),
-                family: req.family.clone(),
+                family: req.family.as_str().to_string(),
                 seed: req.seed.unwrap_or(DEFAULT_SEED),
                 max_evaluations: max_evaluations.min(i64::MAX as u64) as i64,
                 time_budget_ms: ((time_budget_s * 1000.0).ceil() as i64).max(1),
@@ -312,7 +291,7 @@ pub async fn create_fit(
     get, path = "/v1/fits/{id}", tag = "fits",
     params(("id" = String, Path, description = "Fit id")),
     responses(
-        (status = 200, description = "Status, progress, and the result or the failure reason", body = FitView),
+        (status = 200, description = "Status, progress, and the result or the failure reason", body = FitView, links(("GetModel" = (operation_id = "get_model", parameters(("id" = "$response.body#/model_id")))))),
         (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such fit in this lab", body = Problem, content_type = "application/problem+json"),
     ),
@@ -359,6 +338,28 @@ pub async fn cancel_fit(
     }
 }
 
+/// One Server-Sent Event of `GET /v1/fits/{id}/events`.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct FitEvent {
+    pub event: FitEventKind,
+    /// Its sequence number in the stream, from 1.
+    pub id: String,
+    /// JSON text: a `FitProgressView` for `progress`, a `FitView` for `status`.
+    #[schema(content_media_type = "application/json")]
+    pub data: String,
+}
+
+/// What a fit event reports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum FitEventKind {
+    /// The search's progress changed (data: `FitProgressView`).
+    Progress,
+    /// The fit's status changed (data: `FitView`); the last event of the stream
+    /// when the status is final.
+    Status,
+}
+
 /// How often the event stream looks at the job.
 const EVENT_POLL: Duration = Duration::from_millis(200);
 
@@ -366,7 +367,7 @@ const EVENT_POLL: Duration = Duration::from_millis(200);
     get, path = "/v1/fits/{id}/events", tag = "fits",
     params(("id" = String, Path, description = "Fit id")),
     responses(
-        (status = 200, description = "`text/event-stream`. Events: `status` (data: the FitView, on every status change), `progress` (data: FitProgressView, when it changes). The stream ends after the `status` event of a final status (succeeded, failed, cancelled).", content_type = "text/event-stream", body = String),
+        (status = 200, description = "`text/event-stream`. Events: `status` (data: the FitView, on every status change), `progress` (data: FitProgressView, when it changes). The stream ends after the `status` event of a final status (succeeded, failed, cancelled).", content_type = "text/event-stream", body = FitEvent),
         (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such fit in this lab", body = Problem, content_type = "application/problem+json"),
     ),

@@ -1,5 +1,5 @@
-//! Unauthenticated operations endpoints: `/healthz`, `/readyz`, `/metrics`,
-//! `/openapi.json`.
+//! Unauthenticated operations endpoints: `/healthz`, `/readyz`, `/metrics`
+//! (`/openapi.json` is served by [`crate::openapi`]).
 
 use axum::extract::State;
 use axum::http::{header, StatusCode};
@@ -9,15 +9,14 @@ use axum::{Json, Router};
 use serde::Serialize;
 use utoipa::ToSchema;
 
-use crate::app::AppState;
 use crate::error::{ApiError, Problem};
+use crate::state::AppState;
 
 pub fn router() -> Router<AppState> {
     Router::new()
         .route("/healthz", get(healthz))
         .route("/readyz", get(readyz))
         .route("/metrics", get(metrics))
-        .route("/openapi.json", get(openapi))
 }
 
 #[derive(Debug, Serialize, ToSchema)]
@@ -84,10 +83,4 @@ pub async fn metrics(State(state): State<AppState>) -> Response {
         state.metrics.render(),
     )
         .into_response()
-}
-
-#[utoipa::path(get, path = "/openapi.json", tag = "ops",
-    responses((status = 200, description = "This document", content_type = "application/json", body = Object)))]
-pub async fn openapi() -> Json<utoipa::openapi::OpenApi> {
-    Json(crate::openapi::document())
 }

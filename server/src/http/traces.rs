@@ -20,14 +20,22 @@ use axum::Router;
 use serde::Serialize;
 use utoipa::ToSchema;
 
+use identify::controller::Experiment;
+use identify::friction::FrictionModel;
+
 use super::{
     blocking, check_rows, idempotent, lab_rig, require_csv, rfc3339, store_upload,
     wire_field_error, Stored,
 };
-use crate::app::AppState;
 use crate::auth::AuthLab;
 use crate::error::{ApiError, FieldError, Problem};
+use crate::state::AppState;
 use crate::store::{new_id, now_ms, DatasetKind, NewDataset};
+use crate::wire::analysis::TraceAnalysisDto;
+use crate::wire::evaluation::EvaluationDto;
+use crate::wire::experiment::{self, ExperimentDto, MetadataError, ResolvedExperiment};
+use crate::wire::model::FrictionModelDto;
+use crate::wire::rig::RigDefaults;
 
 pub const METADATA_HEADER: &str = "experiment-metadata";
 
@@ -38,6 +46,10 @@ pub fn router() -> Router<AppState> {
             "/v1/rigs/{id}/traces/{trace_id}",
             axum::routing::get(get_one),
         )
+        .route(
+            "/v1/rigs/{id}/traces/{trace_id}/evaluate",
+            axum::routing::post(evaluate),
+        )
 }
 
 #[derive(Debug, Clone, Serialize, ToSchema)]
@@ -45,38 +57,35 @@ pub struct TraceUploaded {
     /// Trace id: pass it as `trace_id` to `POST /v1/fits`.
     pub id: String,
     pub rig_id: String,
+    /// Always `trace`.
+    #[schema(example = "trace")]
     pub kind: String,
     pub rows: usize,
     /// `header` (merged over the rig's defaults) or `rig_defaults`.
-    pub metadata_source: String,
-    /// The experiment the trace was taken with, as resolved (SPEC §6).
-    #[schema(value_type = Object)]
-    pub experiment: serde_json::Value,
-    /// SPEC §5.2 trace analysis: stick intervals, stick positions and
-    /// breakaway forces per side, dwell times, period, limit cycle or
-    /// converging, possible slip classes.
-    #[schema(value_type = Object)]
-    pub analysis: serde_json::Value,
+    pub metadata_source: MetadataSource,
+    /// The experiment the trace was taken with, as resolved and validated
+    /// (SPEC §6, every setting its controller takes explicit).
+    pub experiment: ExperimentDto,
+    pub analysis: TraceAnalysisDto,
     pub created_at: String,
 }
 
-/// RFC 7396 JSON merge patch.
-pub fn merge_patch(target: &mut serde_json::Value, patch: &serde_json::Value) {
-    match patch {
-        serde_json::Value::Object(p) => {
-            if !target.is_object() {
-                *target = serde_json::Value::Object(Default::default());
-            }
-            let t = target.as_object_mut().expect("object");
-            for (k, v) in p {
-                if v.is_null() {
-                    t.remove(k);
-                } else {
-                    merge_patch(t.entry(k.clone()).or_insert(serde_json::Value::Null), v);
-                }
-            }
+/// Where a trace's experiment metadata came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum MetadataSource {
+    /// The `Experiment-Metadata` header, merged over the rig's defaults.
+    Header,
+    /// The rig's defaults, with no initial state.
+    RigDefaults,
+}
+
+impl MetadataSource {
+    fn of(metadata_raw: Option<&str>) -> Self {
+        match metadata_raw {
+            Some(_) => MetadataSource::Header,
+            None => MetadataSource::RigDefaults,
         }
-        other => *target = other.clone(),
     }
 }
 
@@ -91,130 +100,73 @@ fn metadata_error(message: String) -> ApiError {
     )
 }
 
-/// Settings that only some controllers take (SPEC §6): the key, and whether
-/// a controller of that law and implementation takes it.
-type Takes = fn(&str, &str) -> bool;
-const CONTROLLER_ONLY: [(&str, Takes); 7] = [
-    ("ki", |law, _| law == "pid"),
-    ("fs_plus_tilde_n", |law, _| law == "compensated"),
-    ("fs_minus_tilde_n", |law, _| law == "compensated"),
-    ("rate_hz", |_, imp| imp == "sampled"),
-    ("position_filter_samples", |_, imp| imp == "sampled"),
-    ("derivative_filter_samples", |_, imp| imp == "sampled"),
-    ("step_s", |_, imp| imp == "continuous"),
-];
-
-/// A document whose controller names its `law` or `implementation` stands
-/// for itself: the rig's defaults fill only what it omits, and only with
-/// settings its controller takes (a rig's sampled PID leaves no `rate_hz`
-/// or `ki` in a continuous or compensated controller). Removes from the
-/// defaults those the document's controller would not take.
-fn drop_defaults_of_other_controllers(doc: &mut serde_json::Value, patch: &serde_json::Value) {
-    let Some(pc) = patch.get("controller").and_then(|c| c.as_object()) else {
-        return;
-    };
-    if !pc.contains_key("law") && !pc.contains_key("implementation") {
-        return;
-    }
-    let named = |k: &str| {
-        pc.get(k)
-            .or_else(|| doc.get("controller").and_then(|c| c.get(k)))
-            .and_then(|v| v.as_str())
-            .unwrap_or("")
-            .to_string()
-    };
-    let (law, imp) = (named("law"), named("implementation"));
-    if let Some(dc) = doc.get_mut("controller").and_then(|c| c.as_object_mut()) {
-        for (key, takes) in CONTROLLER_ONLY {
-            if !takes(&law, &imp) && !pc.contains_key(key) {
-                dc.remove(key);
-            }
-        }
-    }
-    // `quantization.velocity_mps` is for a continuous controller only.
-    let patch_gives_velocity = patch
-        .get("quantization")
-        .and_then(|q| q.get("velocity_mps"))
-        .is_some();
-    if imp != "continuous" && !patch_gives_velocity {
-        if let Some(q) = doc.get_mut("quantization").and_then(|q| q.as_object_mut()) {
-            q.remove("velocity_mps");
-        }
-    }
-}
-
-/// The experiment JSON for an upload: the header merged over the rig's defaults.
+/// The experiment of an upload: the header merged over the rig's
+/// defaults, validated (parsed once, here). Its errors name the header, or
+/// the field of the merged document.
 pub fn resolve_experiment(
-    defaults: &str,
+    defaults: &RigDefaults,
     header: Option<&str>,
-) -> Result<serde_json::Value, ApiError> {
-    let mut doc: serde_json::Value = serde_json::from_str(defaults).map_err(ApiError::internal)?;
-    if let Some(h) = header {
-        let patch: serde_json::Value =
-            serde_json::from_str(h).map_err(|e| metadata_error(format!("not valid JSON: {e}")))?;
-        if !patch.is_object() {
-            return Err(metadata_error("expected a JSON object".into()));
+) -> Result<ResolvedExperiment, ApiError> {
+    experiment::resolve_experiment(defaults.experiment(), header).map_err(|e| match e {
+        MetadataError::Patch(m) => metadata_error(m),
+        MetadataError::Merged(e) => {
+            let mut fe = wire_field_error(&e);
+            fe.line = None;
+            ApiError::invalid_upload(
+                format!("Experiment-Metadata (merged over the rig's defaults): {e}"),
+                vec![fe],
+            )
         }
-        drop_defaults_of_other_controllers(&mut doc, &patch);
-        merge_patch(&mut doc, &patch);
-    }
-    Ok(doc)
+    })
 }
 
-/// The analysis of a trace upload (body as sent, experiment as resolved),
-/// or the 422 problem naming what is wrong: what an upload stores, and what
-/// a raw row whose result is missing gets recomputed from.
+/// The analysis of a trace upload (body as sent), or the 422 problem
+/// naming what is wrong: what an upload stores, and what a raw row whose
+/// result is missing gets recomputed from.
 pub fn derive_trace(
     body: &[u8],
-    experiment: serde_json::Value,
+    exp: &Experiment,
     max_rows: usize,
-) -> Result<(serde_json::Value, serde_json::Value), ApiError> {
+) -> Result<TraceAnalysisDto, ApiError> {
     let text = crate::wire::csv_text(body)
         .map_err(|e| ApiError::invalid_upload(e.to_string(), vec![wire_field_error(&e)]))?;
-    let exp_text = experiment.to_string();
-    // Validate the metadata on its own first, so its errors name the header.
-    crate::wire::parse_experiment_json(&exp_text).map_err(|e| {
-        let mut fe = wire_field_error(&e);
-        fe.line = None;
-        ApiError::invalid_upload(
-            format!("Experiment-Metadata (merged over the rig's defaults): {e}"),
-            vec![fe],
-        )
-    })?;
-    crate::pipeline::analyze_trace(text, &exp_text, max_rows)
-        .map(|a| (experiment, a))
+    crate::pipeline::analyze_trace(text, exp, max_rows)
+        .map(|a| TraceAnalysisDto::from(&a))
         .map_err(|e| ApiError::invalid_upload(e.to_string(), vec![wire_field_error(&e)]))
 }
 
-/// What a stored trace's result is, recomputed from its stored input.
+/// A stored trace's result (the analysis' JSON, or its 422), recomputed
+/// from its stored input.
 pub fn rederive(
     d: &crate::store::Dataset,
-    rig_defaults: &str,
+    rig_defaults: &RigDefaults,
     max_rows: usize,
-) -> Result<serde_json::Value, ApiError> {
-    let experiment = match &d.experiment {
-        Some(e) => serde_json::from_str(e).map_err(ApiError::internal)?,
-        None => resolve_experiment(rig_defaults, d.metadata_raw.as_deref())?,
+) -> Result<String, ApiError> {
+    let exp = match &d.experiment {
+        Some(e) => crate::wire::parse_experiment_json(e).map_err(ApiError::internal)?,
+        None => resolve_experiment(rig_defaults, d.metadata_raw.as_deref())?.experiment,
     };
-    derive_trace(&d.raw_body, experiment, max_rows).map(|(_, analysis)| analysis)
+    derive_trace(&d.raw_body, &exp, max_rows).map(|a| super::to_json_text(&a))
 }
 
 #[utoipa::path(
-    post, path = "/v1/rigs/{id}/traces", tag = "uploads",
+    post, path = "/v1/rigs/{id}/traces", tag = "uploads", operation_id = "upload_trace",
     params(
         ("id" = String, Path, description = "Rig id"),
         ("Experiment-Metadata" = Option<String>, Header,
             description = "One-line JSON: SPEC §6 experiment metadata, read as a JSON merge patch (RFC 7396) over the rig's defaults. Absent: the rig's defaults with no initial state.",
             example = r#"{"initial_state":{"x_m":0.3,"v_mps":0.0}}"#),
-        ("Idempotency-Key" = Option<String>, Header, description = "A retry with the same key, body and metadata returns the first response; no second trace is stored."),
+        ("Idempotency-Key" = Option<String>, Header, description = "A retry with the same key, body and metadata returns the first response; no second trace is stored.", pattern = "^[!-~]([ -~]{0,253}[!-~])?$", max_length = 255),
     ),
     request_body(content = String, content_type = "text/csv",
         description = "SPEC §6 trace: header `t,x,u` (s, m, N) in any order, time strictly increasing, any logging rate.",
-        example = "t,x,u\n0.00,0.3000,-6.0\n0.01,0.3000,-6.0\n"),
+        example = "t,x,u\n0.00,0.3000,-6.0\n0.01,0.3000,-6.0\n0.02,0.3000,-6.0\n"),
     responses(
-        (status = 201, description = "Stored; the analysis computed at once", body = TraceUploaded, headers(("Location" = String, description = "/v1/rigs/{rig}/traces/{id}"))),
+        (status = 201, description = "Stored; the analysis computed at once", body = TraceUploaded, headers(("Location" = String, description = "/v1/rigs/{rig}/traces/{id}")), links(("GetTrace" = (operation_id = "get_trace", parameters(("id" = "$response.body#/rig_id"), ("trace_id" = "$response.body#/id")))), ("EvaluateTrace" = (operation_id = "evaluate_trace", parameters(("id" = "$response.body#/rig_id"), ("trace_id" = "$response.body#/id")))), ("CreateFit" = (operation_id = "create_fit", request_body = json!({"trace_id": "$response.body#/id", "family": "coulomb", "options": {"max_evaluations": 20}}))))),
+        (status = 400, description = "An invalid `Idempotency-Key` (or `Experiment-Metadata` sent twice)", body = Problem, content_type = "application/problem+json"),
         (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such rig in this lab", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "A request with this `Idempotency-Key` is still in progress", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Body or row count over the limit", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Not text/csv", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "Invalid trace or metadata: `errors` names the line and column (or field). The upload is kept.", body = Problem, content_type = "application/problem+json"),
@@ -271,7 +223,8 @@ pub async fn upload(
             let id = new_id();
             let created_at_ms = now_ms();
             // The raw body (and header) is stored verbatim, whatever the
-            // analysis makes of it: nothing a rig sends is lost.
+            // analysis makes of it: nothing a rig sends is lost. The
+            // experiment is stored as validated, canonical.
             let raw = NewDataset {
                 id: id.clone(),
                 lab_id: lab,
@@ -280,30 +233,34 @@ pub async fn upload(
                 content_type,
                 raw_body: body.to_vec(),
                 metadata_raw: metadata_raw.clone(),
-                experiment: resolved.as_ref().ok().map(|v| v.to_string()),
+                experiment: resolved
+                    .as_ref()
+                    .ok()
+                    .map(|r| super::to_json_text(&r.document)),
                 created_at_ms,
             };
             let derive = async move {
                 match resolved {
                     Err(e) => Err(e),
-                    Ok(experiment) => {
-                        blocking(move || derive_trace(&body, experiment, max_rows)).await
+                    Ok(resolved) => {
+                        blocking(move || {
+                            derive_trace(&body, &resolved.experiment, max_rows)
+                                .map(|a| (resolved.document, a))
+                        })
+                        .await
                     }
                 }
             };
-            let (experiment, analysis) =
-                store_upload(&st, &raw, derive, |(_, analysis)| analysis.to_string()).await??;
+            let (experiment, analysis) = store_upload(&st, &raw, derive, |(_, analysis)| {
+                super::to_json_text(analysis)
+            })
+            .await??;
             let view = TraceUploaded {
                 id: id.clone(),
                 rig_id: rig.id.clone(),
                 kind: "trace".into(),
                 rows,
-                metadata_source: if metadata_raw.is_some() {
-                    "header"
-                } else {
-                    "rig_defaults"
-                }
-                .into(),
+                metadata_source: MetadataSource::of(metadata_raw.as_deref()),
                 experiment,
                 analysis,
                 created_at: rfc3339(created_at_ms),
@@ -318,7 +275,7 @@ pub async fn upload(
 }
 
 #[utoipa::path(
-    get, path = "/v1/rigs/{id}/traces/{trace_id}", tag = "uploads",
+    get, path = "/v1/rigs/{id}/traces/{trace_id}", tag = "uploads", operation_id = "get_trace",
     params(("id" = String, Path, description = "Rig id"), ("trace_id" = String, Path, description = "Trace id")),
     responses(
         (status = 200, description = "The stored analysis (as at upload)", body = TraceUploaded),
@@ -342,22 +299,78 @@ pub async fn get_one(
     let Some(derived) = d.derived else {
         return Err(super::rejected(d.error.as_deref()));
     };
+    let experiment: ExperimentDto =
+        super::from_json_text("experiment", d.experiment.as_deref().unwrap_or_default())?;
     Ok(axum::Json(TraceUploaded {
+        rows: super::count_data_rows(&d.raw_body),
+        metadata_source: MetadataSource::of(d.metadata_raw.as_deref()),
+        experiment,
+        analysis: super::from_json_text("analysis", &derived)?,
+        created_at: rfc3339(d.created_at_ms),
         id: d.id,
         rig_id: d.rig_id,
         kind: d.kind,
-        rows: super::count_data_rows(&d.raw_body),
-        metadata_source: if d.metadata_raw.is_some() {
-            "header"
-        } else {
-            "rig_defaults"
-        }
-        .into(),
-        experiment: d
-            .experiment
-            .and_then(|e| serde_json::from_str(&e).ok())
-            .unwrap_or_default(),
-        analysis: serde_json::from_str(&derived).unwrap_or_default(),
-        created_at: rfc3339(d.created_at_ms),
     }))
+}
+
+/// A stored trace of the lab's rig, with its result (404 otherwise).
+async fn lab_trace(
+    state: &AppState,
+    lab_id: &str,
+    rig_id: &str,
+    trace_id: &str,
+) -> Result<crate::store::Dataset, ApiError> {
+    let rig = lab_rig(state, lab_id, rig_id).await?;
+    let d = state
+        .store
+        .get_dataset(lab_id, trace_id)
+        .await?
+        .filter(|d| d.rig_id == rig.id && d.kind == "trace")
+        .ok_or_else(|| ApiError::not_found("trace"))?;
+    super::with_result(state, d).await
+}
+
+#[utoipa::path(
+    post, path = "/v1/rigs/{id}/traces/{trace_id}/evaluate", tag = "models", operation_id = "evaluate_trace",
+    params(("id" = String, Path, description = "Rig id"), ("trace_id" = String, Path, description = "Trace id")),
+    request_body(content = FrictionModelDto, description = "A SPEC §6 friction model: the `model` of `GET /v1/models/{id}`, or one of your own (e.g. Table 4.11's)."),
+    responses(
+        (status = 200, description = "The model's misfit to the trace, as the fit's cost sees it, by slip and reading", body = EvaluationDto),
+        (status = 400, description = "Malformed JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "No such trace for this rig in this lab", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "Not application/json", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "An invalid model (`errors` names the field), a trace that was rejected, one not taken under a PID law, or one with too few slips", body = Problem, content_type = "application/problem+json"),
+    ),
+    security(("bearer" = []))
+)]
+pub async fn evaluate(
+    State(state): State<AppState>,
+    auth: AuthLab,
+    Path((rig_id, trace_id)): Path<(String, String)>,
+    body: Result<super::ApiJson<FrictionModelDto>, ApiError>,
+) -> Result<axum::Json<EvaluationDto>, ApiError> {
+    // Another lab's ids are a 404 whatever the body.
+    let d = lab_trace(&state, &auth.lab_id, &rig_id, &trace_id).await?;
+    let super::ApiJson(dto) = body?;
+    let model = FrictionModel::try_from(&dto)
+        .map_err(|e| ApiError::invalid_upload(e.to_string(), vec![wire_field_error(&e)]))?;
+    if d.derived.is_none() {
+        return Err(super::rejected(d.error.as_deref()));
+    }
+    let exp = crate::wire::parse_experiment_json(d.experiment.as_deref().unwrap_or_default())
+        .map_err(ApiError::internal)?;
+    let evaluation = blocking(move || {
+        let text = crate::wire::csv_text(&d.raw_body).map_err(ApiError::internal)?;
+        let trace = crate::pipeline::parse_trace(text, usize::MAX).map_err(ApiError::internal)?;
+        identify::fit::evaluate(&trace, &exp, &model).map_err(|e| {
+            let e = crate::wire::WireError::from(e);
+            ApiError::invalid_upload(
+                format!("this trace cannot be evaluated: {e}"),
+                vec![wire_field_error(&e)],
+            )
+        })
+    })
+    .await??;
+    Ok(axum::Json(EvaluationDto::from(&evaluation)))
 }

@@ -3,12 +3,13 @@
 
 use identify::friction::{Direction, Family, FrictionModel, SlipCurve};
 use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
 
 use super::experiment::from_json;
 use super::WireError;
 
 /// `family`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum FamilyDto {
     Coulomb,
@@ -45,7 +46,7 @@ impl From<Family> for FamilyDto {
 /// Read only from a JSON object: serde would also take a positional array
 /// (`[f0, df, v0, b]`) for a struct, and an array whose order a client
 /// guessed wrong would be a valid, wrong model.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, ToSchema)]
 pub struct SlipCurveDto {
     pub f0_n: f64,
     pub df_n: f64,
@@ -96,8 +97,11 @@ impl<'de> Deserialize<'de> for SlipCurveDto {
 
 /// The model document. `alpha_mps` is required: it changes the physics
 /// (SPEC §2), so a model is never read without it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
+#[schema(example = json!({"family": "stiction", "fs_plus_n": 1.744, "fs_minus_n": -1.439, "alpha_mps": 0.01,
+    "slip_plus": {"f0_n": 1.69, "df_n": 0.0, "v0_mps": 0.1, "b_nspm": 20.0},
+    "slip_minus": {"f0_n": -1.39, "df_n": 0.0, "v0_mps": -0.1, "b_nspm": 3.0}}))]
 pub struct FrictionModelDto {
     pub family: FamilyDto,
     pub fs_plus_n: f64,
