@@ -54,7 +54,11 @@ fn num(v: &Value, path: &[&str]) -> f64 {
 fn curve(model: &Value, side: &str, v: f64) -> f64 {
     let p = &model[side];
     let alpha = model["alpha_mps"].as_f64().unwrap_or(0.0);
-    let w = if side == "slip_plus" { v - alpha } else { v + alpha };
+    let w = if side == "slip_plus" {
+        v - alpha
+    } else {
+        v + alpha
+    };
     let (f0, df, v0, b) = (
         num(p, &["f0_n"]),
         num(p, &["df_n"]),
@@ -98,7 +102,9 @@ fn score(case: &str) -> Score {
     let file = |suffix: &str| d.join(format!("{case}{suffix}"));
     let s = |p: &Path| p.to_str().unwrap().to_string();
     let (trace, meta, pd) = (s(&file(".csv")), s(&file(".meta.json")), file(".pd.csv"));
-    let mut args = vec!["fit", "--trace", &trace, "--meta", &meta, "--seed", "1", "--json"];
+    let mut args = vec![
+        "fit", "--trace", &trace, "--meta", &meta, "--seed", "1", "--json",
+    ];
     let pd_s = s(&pd);
     let pd_table = pd.exists();
     if pd_table {
@@ -111,7 +117,11 @@ fn score(case: &str) -> Score {
     let rel = |a: f64, b: f64| (a / b - 1.0).abs();
     let fs_err = rel(num(m, &["fs_plus_n"]), num(t, &["fs_plus_n"]))
         .max(rel(num(m, &["fs_minus_n"]), num(t, &["fs_minus_n"])));
-    let fo_err = rel(num(m, &["slip_plus", "f0_n"]), num(t, &["slip_plus", "f0_n"])).max(rel(
+    let fo_err = rel(
+        num(m, &["slip_plus", "f0_n"]),
+        num(t, &["slip_plus", "f0_n"]),
+    )
+    .max(rel(
         num(m, &["slip_minus", "f0_n"]),
         num(t, &["slip_minus", "f0_n"]),
     ));
@@ -146,9 +156,8 @@ fn score(case: &str) -> Score {
                 None => num(t, &[name.as_str()]),
             };
             intervals += 1;
-            covered += usize::from(
-                num(u, &["lower"]) - 1e-12 <= tv && tv <= num(u, &["upper"]) + 1e-12,
-            );
+            covered +=
+                usize::from(num(u, &["lower"]) - 1e-12 <= tv && tv <= num(u, &["upper"]) + 1e-12);
         }
     }
     // The truth's cost on the fit's own objective.

@@ -302,7 +302,10 @@ impl<'a> Objective<'a> {
                 exp.controller.law.name(),
             ));
         }
-        let analysis = analyze(trace, &AnalysisOptions::for_quantum(exp.quantization.position_m));
+        let analysis = analyze(
+            trace,
+            &AnalysisOptions::for_quantum(exp.quantization.position_m),
+        );
         let measured = shots::measure(trace, exp, &analysis);
         if measured.shots.len() < 2 {
             return Err(Error::InsufficientData(format!(
@@ -341,9 +344,10 @@ impl<'a> Objective<'a> {
             let chi2 = sum_sq(&buf);
             let (kind, shift) = match shot.start {
                 ShotStart::Known => (ResidualKind::StartUp, None),
-                ShotStart::Breakaway { direction, .. } => {
-                    (ResidualKind::Slip(direction), Some(f.tau_s - shot.departure_s))
-                }
+                ShotStart::Breakaway { direction, .. } => (
+                    ResidualKind::Slip(direction),
+                    Some(f.tau_s - shot.departure_s),
+                ),
             };
             groups.push(ResidualGroup {
                 kind,
@@ -481,7 +485,9 @@ fn fit_family(
         Some(residuals(m, exp, &model, Shots::All))
     };
     let cost = |z: &[f64]| -> f64 {
-        res(z).map_or(MAX_RESIDUAL * MAX_RESIDUAL * m.x.len() as f64, |r| sum_sq(&r))
+        res(z).map_or(MAX_RESIDUAL * MAX_RESIDUAL * m.x.len() as f64, |r| {
+            sum_sq(&r)
+        })
     };
     // Starts: the best grid points of each direction, combined. The
     // shooting cost is a smooth least-squares problem, so each start is
@@ -490,9 +496,7 @@ fn fit_family(
     // simplex crawls along and can collapse in); Nelder-Mead then searches
     // around the best of them, and a last polish finds the bottom.
     let (starts, scan_evals) = start::starts(m, exp, spec, options.starts.max(1) + 2);
-    budget
-        .evaluations
-        .fetch_add(scan_evals, Ordering::Relaxed);
+    budget.evaluations.fetch_add(scan_evals, Ordering::Relaxed);
     let mut evals_polish = 0;
     let mut best: Option<(Vec<f64>, f64)> = None;
     for z0 in starts {
@@ -514,13 +518,31 @@ fn fit_family(
     let steps: Vec<f64> = spec
         .params
         .iter()
-        .map(|p| if matches!(p.kind, params::Kind::Fs(_)) { 0.05 } else { 0.3 })
+        .map(|p| {
+            if matches!(p.kind, params::Kind::Fs(_)) {
+                0.05
+            } else {
+                0.3
+            }
+        })
         .collect();
     let per_run = share.saturating_sub(scan_evals + evals_polish).max(40);
-    let run = nelder_mead(&cost, spec.family, budget, z_lm.clone(), &steps, options.cost_tolerance, per_run);
+    let run = nelder_mead(
+        &cost,
+        spec.family,
+        budget,
+        z_lm.clone(),
+        &steps,
+        options.cost_tolerance,
+        per_run,
+    );
     let converged = run.converged;
     let iterations = run.iterations;
-    let (mut z, mut c) = if run.cost < c_lm { (run.z, run.cost) } else { (z_lm, c_lm) };
+    let (mut z, mut c) = if run.cost < c_lm {
+        (run.z, run.cost)
+    } else {
+        (z_lm, c_lm)
+    };
     let mut evals_polish = 0;
     if !budget.exhausted() {
         let (zp, cp, e) = uncertainty::polish(&res, &z, 8);
@@ -529,7 +551,9 @@ fn fit_family(
             (z, c) = (zp, cp);
         }
     }
-    let model = spec.model(&z).expect("the transforms keep parameters valid");
+    let model = spec
+        .model(&z)
+        .expect("the transforms keep parameters valid");
     let r = res(&z).unwrap_or_default();
     let k = spec.len();
     let dof = r.len().saturating_sub(k).max(1);
@@ -589,7 +613,10 @@ pub fn fit(
                     ))
                 })
             };
-            ((level(Direction::Positive)?, level(Direction::Negative)?), true)
+            (
+                (level(Direction::Positive)?, level(Direction::Negative)?),
+                true,
+            )
         }
     };
     let families = options.family.families();

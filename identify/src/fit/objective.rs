@@ -59,7 +59,8 @@ impl Path {
             + (u3 - 2.0 * u2 + u) * h * v0
             + (-2.0 * u3 + 3.0 * u2) * x1
             + (u3 - u2) * h * v1;
-        let v = (6.0 * u2 - 6.0 * u) / h * (x0 - x1) + (3.0 * u2 - 4.0 * u + 1.0) * v0
+        let v = (6.0 * u2 - 6.0 * u) / h * (x0 - x1)
+            + (3.0 * u2 - 4.0 * u + 1.0) * v0
             + (3.0 * u2 - 2.0 * u) * v1;
         (x, v)
     }
@@ -81,7 +82,12 @@ impl Path {
 /// away from rest at `x_m` towards `d`: the first output beyond the static
 /// level, half a period's ramp on when the ramp outruns the output's
 /// quantum (the breakaway then falls anywhere within one period's step).
-pub(crate) fn breakaway_force_n(model: &FrictionModel, exp: &Experiment, x_m: f64, d: Direction) -> f64 {
+pub(crate) fn breakaway_force_n(
+    model: &FrictionModel,
+    exp: &Experiment,
+    x_m: f64,
+    d: Direction,
+) -> f64 {
     breakaway_sum(model, exp, x_m, d).1
 }
 
@@ -260,7 +266,12 @@ pub(crate) struct ShotFit {
     pub path: Path,
 }
 
-pub(crate) fn fit_shot(m: &Measured, exp: &Experiment, model: &FrictionModel, shot: &Shot) -> ShotFit {
+pub(crate) fn fit_shot(
+    m: &Measured,
+    exp: &Experiment,
+    model: &FrictionModel,
+    shot: &Shot,
+) -> ShotFit {
     let kick = shot
         .direction()
         .and_then(|d| m.readings[ix(d)].as_ref())
@@ -283,8 +294,16 @@ pub(crate) fn shot_residuals(m: &Measured, shot: &Shot, f: &ShotFit, out: &mut V
 /// the force the model breaks away at) and the number of shots.
 pub(crate) type ReadingSums = [(f64, usize); 2];
 
-fn add_reading(sums: &mut ReadingSums, m: &Measured, exp: &Experiment, model: &FrictionModel, shot: &Shot, tau: f64) {
-    if let (ShotStart::Breakaway { x_m, direction, .. }, Some(u)) = (shot.start, shot.force_at(tau)) {
+fn add_reading(
+    sums: &mut ReadingSums,
+    m: &Measured,
+    exp: &Experiment,
+    model: &FrictionModel,
+    shot: &Shot,
+    tau: f64,
+) {
+    if let (ShotStart::Breakaway { x_m, direction, .. }, Some(u)) = (shot.start, shot.force_at(tau))
+    {
         let bias = m.readings[ix(direction)].as_ref().map_or(0.0, |r| r.bias_n);
         let s = &mut sums[ix(direction)];
         s.0 += u - (breakaway_force_n(model, exp, x_m, direction) - direction.sign() * bias);
@@ -313,7 +332,12 @@ fn takes(which: Shots, shot: &Shot) -> bool {
 }
 
 /// All residuals of `model` for the shots selected.
-pub(crate) fn residuals(m: &Measured, exp: &Experiment, model: &FrictionModel, which: Shots) -> Vec<f64> {
+pub(crate) fn residuals(
+    m: &Measured,
+    exp: &Experiment,
+    model: &FrictionModel,
+    which: Shots,
+) -> Vec<f64> {
     let mut out = Vec::with_capacity(m.x.len().min(1 << 20));
     let mut sums: ReadingSums = [(0.0, 0); 2];
     for shot in m.shots.iter().filter(|s| takes(which, s)) {
@@ -329,7 +353,11 @@ pub(crate) fn residuals(m: &Measured, exp: &Experiment, model: &FrictionModel, w
 
 /// Every shot's fit and the readings' residuals: what an evaluation
 /// reports, part by part.
-pub(crate) fn pass(m: &Measured, exp: &Experiment, model: &FrictionModel) -> (Vec<ShotFit>, [Option<f64>; 2]) {
+pub(crate) fn pass(
+    m: &Measured,
+    exp: &Experiment,
+    model: &FrictionModel,
+) -> (Vec<ShotFit>, [Option<f64>; 2]) {
     let mut sums: ReadingSums = [(0.0, 0); 2];
     let fits: Vec<ShotFit> = m
         .shots

@@ -276,18 +276,33 @@ mod tests {
 
     #[test]
     fn every_family_round_trips_through_its_values() {
-        let truth = FrictionModel::general(
-            1.6, -1.4, 1.2, -1.0, 0.3, -0.2, 0.05, -0.04, 2.0, 3.0, 0.0,
-        )
-        .unwrap();
+        let truth =
+            FrictionModel::general(1.6, -1.4, 1.2, -1.0, 0.3, -0.2, 0.05, -0.04, 2.0, 3.0, 0.0)
+                .unwrap();
         let spec = Spec::new(Family::General, (1.6, -1.4), true, 100.0, 0.0);
         assert_eq!(spec.len(), 10);
         let back = spec.model_from_values(&spec.values_of(&truth)).unwrap();
-        for name in ["fs_plus_n", "slip_plus.f0_n", "slip_minus.df_n", "slip_minus.v0_mps", "slip_plus.b_nspm"] {
-            let (a, b) = (truth.parameter(name).unwrap(), back.parameter(name).unwrap());
-            assert!((a - b).abs() < 1e-12 * a.abs().max(1.0), "{name}: {a} vs {b}");
+        for name in [
+            "fs_plus_n",
+            "slip_plus.f0_n",
+            "slip_minus.df_n",
+            "slip_minus.v0_mps",
+            "slip_plus.b_nspm",
+        ] {
+            let (a, b) = (
+                truth.parameter(name).unwrap(),
+                back.parameter(name).unwrap(),
+            );
+            assert!(
+                (a - b).abs() < 1e-12 * a.abs().max(1.0),
+                "{name}: {a} vs {b}"
+            );
         }
-        for (family, n) in [(Family::Coulomb, 2), (Family::Stiction, 4), (Family::Exponential, 6)] {
+        for (family, n) in [
+            (Family::Coulomb, 2),
+            (Family::Stiction, 4),
+            (Family::Exponential, 6),
+        ] {
             assert_eq!(Spec::new(family, (1.0, -1.0), false, 100.0, 0.0).len(), n);
         }
     }

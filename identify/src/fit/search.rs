@@ -182,10 +182,30 @@ mod tests {
         };
         let rosen = |z: &[f64]| (1.0 - z[0]).powi(2) + 100.0 * (z[1] - z[0] * z[0]).powi(2);
         let budget = Budget::new(&control, 100_000);
-        let r = nelder_mead(&rosen, Family::Stiction, &budget, vec![-1.0, 1.0], &[0.5, 0.5], 1e-12, 5000);
-        assert!((r.z[0] - 1.0).abs() < 1e-3 && (r.z[1] - 1.0).abs() < 1e-3, "{:?}", r.z);
+        let r = nelder_mead(
+            &rosen,
+            Family::Stiction,
+            &budget,
+            vec![-1.0, 1.0],
+            &[0.5, 0.5],
+            1e-12,
+            5000,
+        );
+        assert!(
+            (r.z[0] - 1.0).abs() < 1e-3 && (r.z[1] - 1.0).abs() < 1e-3,
+            "{:?}",
+            r.z
+        );
         let small = Budget::new(&control, 30);
-        let r = nelder_mead(&rosen, Family::Stiction, &small, vec![-1.0, 1.0], &[0.5, 0.5], 1e-12, 5000);
+        let r = nelder_mead(
+            &rosen,
+            Family::Stiction,
+            &small,
+            vec![-1.0, 1.0],
+            &[0.5, 0.5],
+            1e-12,
+            5000,
+        );
         assert!(small.evaluations.load(Ordering::Relaxed) <= 30);
         assert!(!r.converged && r.cost.is_finite());
     }

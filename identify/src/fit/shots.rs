@@ -232,7 +232,9 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
             let climb = mine
                 .iter()
                 .map(|s| match s.start {
-                    ShotStart::Breakaway { x_m, .. } => (exp.controller.gains.ki * x_m * period).abs(),
+                    ShotStart::Breakaway { x_m, .. } => {
+                        (exp.controller.gains.ki * x_m * period).abs()
+                    }
                     ShotStart::Known => 0.0,
                 })
                 .sum::<f64>()
@@ -271,7 +273,11 @@ fn ramp(t: &[f64], u: &[f64], a: usize, b: usize) -> Option<((f64, f64, f64), f6
     }
     let nf = n as f64;
     let den = nf * stt - st * st;
-    let slope = if den > 0.0 { (nf * stu - st * su) / den } else { 0.0 };
+    let slope = if den > 0.0 {
+        (nf * stu - st * su) / den
+    } else {
+        0.0
+    };
     let u0 = (su - slope * st) / nf;
     let ss: f64 = (a..=b)
         .map(|k| (u[k] - u0 - slope * (t[k] - t0)).powi(2))
@@ -380,10 +386,21 @@ mod tests {
         };
         let trace = rig_trace(&truth, &exp, &opts).unwrap();
         let exp = exp.with_initial_state(None).unwrap();
-        let a = analyze(&trace, &AnalysisOptions::for_quantum(exp.quantization.position_m));
+        let a = analyze(
+            &trace,
+            &AnalysisOptions::for_quantum(exp.quantization.position_m),
+        );
         let m = measure(&trace, &exp, &a);
-        let plus = m.shots.iter().filter(|s| s.direction() == Some(Direction::Positive)).count();
-        let minus = m.shots.iter().filter(|s| s.direction() == Some(Direction::Negative)).count();
+        let plus = m
+            .shots
+            .iter()
+            .filter(|s| s.direction() == Some(Direction::Positive))
+            .count();
+        let minus = m
+            .shots
+            .iter()
+            .filter(|s| s.direction() == Some(Direction::Negative))
+            .count();
         assert!(plus >= 3 && minus >= 3, "{plus} / {minus} shots");
         assert!(plus.abs_diff(minus) <= 1);
         for s in &m.shots {

@@ -95,8 +95,18 @@ pub(crate) fn starts(
             let z = z_for(spec, p, p);
             match spec.model(&z) {
                 Ok(model) => (
-                    sum_sq(&residuals(m, exp, &model, Shots::Breaking(Direction::Positive))),
-                    sum_sq(&residuals(m, exp, &model, Shots::Breaking(Direction::Negative))),
+                    sum_sq(&residuals(
+                        m,
+                        exp,
+                        &model,
+                        Shots::Breaking(Direction::Positive),
+                    )),
+                    sum_sq(&residuals(
+                        m,
+                        exp,
+                        &model,
+                        Shots::Breaking(Direction::Negative),
+                    )),
                 ),
                 Err(_) => (f64::INFINITY, f64::INFINITY),
             }

@@ -19,7 +19,11 @@ const H: f64 = 2e-3;
 
 /// The Jacobian of `res` at `z` (rows: residuals), by central differences;
 /// `None` where a residual vector changes length (a shot lost).
-pub(crate) fn jacobian(res: &dyn Fn(&[f64]) -> Option<Vec<f64>>, z: &[f64], n: usize) -> Option<DMatrix<f64>> {
+pub(crate) fn jacobian(
+    res: &dyn Fn(&[f64]) -> Option<Vec<f64>>,
+    z: &[f64],
+    n: usize,
+) -> Option<DMatrix<f64>> {
     let k = z.len();
     let mut j = DMatrix::zeros(n, k);
     for c in 0..k {
@@ -126,7 +130,11 @@ pub(crate) fn estimates(
             return None;
         }
         let b = j.transpose() * j;
-        let binv = b.clone().svd(true, true).pseudo_inverse(1e-10 * b.max().abs().max(f64::MIN_POSITIVE)).ok()?;
+        let binv = b
+            .clone()
+            .svd(true, true)
+            .pseudo_inverse(1e-10 * b.max().abs().max(f64::MIN_POSITIVE))
+            .ok()?;
         let mut meat = DMatrix::<f64>::zeros(k, k);
         let mut at = 0;
         for &n in clusters {
@@ -151,11 +159,16 @@ pub(crate) fn estimates(
                 .singular_values
                 .iter()
                 .any(|&s| s <= 1e-10 * smax.max(f64::MIN_POSITIVE));
-            match svd.clone().pseudo_inverse(1e-10 * smax.max(f64::MIN_POSITIVE)) {
+            match svd
+                .clone()
+                .pseudo_inverse(1e-10 * smax.max(f64::MIN_POSITIVE))
+            {
                 Ok(cov) if !free => (0..k)
                     .map(|i| {
                         let model_based = (cov[(i, i)] * s2).max(0.0);
-                        let var = robust.as_ref().map_or(model_based, |v| v[i].max(model_based));
+                        let var = robust
+                            .as_ref()
+                            .map_or(model_based, |v| v[i].max(model_based));
                         Some(var.sqrt())
                     })
                     .collect(),
@@ -164,9 +177,11 @@ pub(crate) fn estimates(
                     let v = svd.v_t.as_ref().expect("asked for V");
                     (0..k)
                         .map(|i| {
-                            let on_free = svd.singular_values.iter().enumerate().any(|(r, &s)| {
-                                s <= 1e-10 * smax && v[(r, i)].abs() > 0.1
-                            });
+                            let on_free = svd
+                                .singular_values
+                                .iter()
+                                .enumerate()
+                                .any(|(r, &s)| s <= 1e-10 * smax && v[(r, i)].abs() > 0.1);
                             (!on_free).then(|| (cov[(i, i)] * s2).max(0.0).sqrt())
                         })
                         .collect()
@@ -250,7 +265,10 @@ mod tests {
         // r = A z - y, minimum at z = (1, -2).
         let res = |z: &[f64]| Some(vec![z[0] - 1.0, z[1] + 2.0, z[0] + z[1] + 1.0]);
         let (z, c, _) = polish(&res, &[0.0, 0.0], 20);
-        assert!((z[0] - 1.0).abs() < 1e-4 && (z[1] + 2.0).abs() < 1e-4, "{z:?}");
+        assert!(
+            (z[0] - 1.0).abs() < 1e-4 && (z[1] + 2.0).abs() < 1e-4,
+            "{z:?}"
+        );
         assert!(c < 1e-8);
         let j = jacobian(&res, &z, 3).unwrap();
         assert!((j[(2, 0)] - 1.0).abs() < 1e-9 && (j[(1, 0)]).abs() < 1e-9);

@@ -22,7 +22,6 @@ pub fn router() -> Router<AppState> {
         .route("/v1/rigs/{id}/models", get(rig_models))
 }
 
-
 /// A fitted model with what was derived from it.
 #[derive(Debug, Clone, Serialize, ToSchema)]
 pub struct ModelView {
