@@ -438,7 +438,7 @@ mod tests {
         // Moving within the first two periods: the start force is beyond Fs+.
         assert!(p.x[2] > -0.005, "{:?}", &p.x[..3]);
         assert!(p.rest_x_m() > -0.004, "rest at {}", p.rest_x_m());
-        assert!(p.v[2..].iter().any(|&v| v == 0.0), "comes to rest");
+        assert!(p.v[2..].contains(&0.0), "comes to rest");
         let (x, v) = p.at(0.0123);
         assert!(x > -0.005 && v > 0.0);
     }
