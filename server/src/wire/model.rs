@@ -48,9 +48,15 @@ impl From<Family> for FamilyDto {
 /// guessed wrong would be a valid, wrong model.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, ToSchema)]
 pub struct SlipCurveDto {
+    /// Slipping level at breakaway (N, signed by direction).
     pub f0_n: f64,
+    /// Drop of eq. 4.9 (N, signed by direction); may be omitted (0).
+    #[serde(default)]
     pub df_n: f64,
+    /// Velocity scale of the drop (m/s, signed by direction); may be omitted (0).
+    #[serde(default)]
     pub v0_mps: f64,
+    /// Viscous slope (N·s/m).
     pub b_nspm: f64,
 }
 
