@@ -235,7 +235,7 @@ fn assert_within_limits(name: &str) {
 }
 
 #[test]
-#[ignore = "val_01: the truth scores chi2 2312, the fit 2456 (the stiction search stops in its valley)"]
+#[ignore = "the truth scores lower than the fit on val_01 (2312 vs 2456), val_06 (2197 vs 2231), val_07 (802 vs 1124) and val_11 (330 vs 343): search failures"]
 fn the_search_finds_the_best_point_of_its_own_cost_on_every_case() {
     for s in scores() {
         assert!(
