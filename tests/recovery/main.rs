@@ -169,7 +169,7 @@ fn assert_levels(truth: &FrictionModel, rep: &identify::fit::FitReport) {
 /// quantum (0.0037 N, truncated) and the ramp over a controller period or
 /// two (0.2 N/s × 10 ms), 0.006 N together, about 0.35 % of Fs-.
 #[test]
-#[ignore = "with the controller noise of SPEC §3 the derivative kicks break the mass free early: Fs+ read 1.717 N vs 1.744 (tolerance 0.006); for the new analysis/fit"]
+#[ignore = "trace analysis under controller noise: the derivative kicks break the mass free early, Fs+ read 1.717 N vs 1.744 (tolerance 0.006); the fit takes this bias back (shots::first_passage_bias_n), the analysis's own reading does not (issue 8 open)"]
 fn breakaway_forces_read_the_static_levels_at_100_hz() {
     let truth = stiction();
     let tr = rig_trace(
@@ -259,7 +259,6 @@ fn assert_class_u(rep: &identify::fit::FitReport) {
 }
 
 #[test]
-#[ignore = "with the controller noise of SPEC §3: Fs- -1.404 vs -1.439 (tolerance 2 %); for the new fit"]
 fn stiction_on_the_cycle_at_100_hz_static_levels_fitted() {
     let rec = stiction_100_hz_fitted();
     assert_eq!(rec.0.family, Family::Stiction);
@@ -267,7 +266,7 @@ fn stiction_on_the_cycle_at_100_hz_static_levels_fitted() {
 }
 
 #[test]
-#[ignore = "with the controller noise of SPEC §3: fs_plus_n interval [1.712, 1.743] misses 1.744; for the new fit"]
+#[ignore = "multiple-shooting fit under controller noise: fs_plus_n interval [1.754, 1.780] misses 1.744 (the readings' first-passage bias is over-corrected; issue 8 open)"]
 fn stiction_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
     assert_intervals_cover(&stiction(), &stiction_100_hz_fitted().0);
 }
@@ -290,7 +289,6 @@ fn stiction_at_8_hz_with_pd_levels_curve_within_3_percent() {
 }
 
 #[test]
-#[ignore = "with the controller noise of SPEC §3: F_o+ 1.535 vs 1.45 (tolerance 5 %); for the new fit"]
 fn stiction_at_8_hz_with_pd_levels_low_speed_level_within_5_percent() {
     assert_low_speed_level(&stiction(), &stiction_8_hz_pd().0);
 }
@@ -322,7 +320,7 @@ fn exponential_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
 /// the start-up transient from rest at x = 0.3 m, five sticks ever nearer
 /// the target, fitted from that known state.
 #[test]
-#[ignore = "with the controller noise of SPEC §3: slipping curve off by 5.0 % of Fs (tolerance 3 %); for the new fit"]
+#[ignore = "multiple-shooting fit of the Coulomb start-up under controller noise: fs_plus_n interval [1.705, 1.717] misses 1.744 (the same as val_02 of tests/validation; issue 8 open)"]
 fn coulomb_from_the_start_up_at_100_hz() {
     let truth = FrictionModel::coulomb(1.744, -1.439, 4.0, 3.0, 0.0).unwrap();
     let rec = recover(truth, 100.0, false, StaticLevels::Fitted);

@@ -214,16 +214,6 @@ impl Spec {
             .collect()
     }
 
-    /// `z` of `model`, each coordinate kept off the saturated ends.
-    #[allow(dead_code)]
-    pub(crate) fn z_of(&self, model: &FrictionModel) -> Vec<f64> {
-        self.params
-            .iter()
-            .zip(self.values_of(model))
-            .map(|(p, v)| p.z_inside(v))
-            .collect()
-    }
-
     /// A parameter as the model reports it (N for levels and drops, signed
     /// m/s for velocity scales), from its own value in `model`'s context.
     pub(crate) fn reported(&self, p: &Param, v: f64, model: &FrictionModel) -> f64 {
