@@ -353,11 +353,24 @@ impl Simulator {
     /// sample at the start of the period (state before, force applied).
     #[inline]
     pub fn step(&mut self, on_event: &mut impl FnMut(Event)) -> Sample {
+        self.step_applying(|u| u, on_event)
+    }
+
+    /// [`Simulator::step`], the controller updated as ever, but the plant
+    /// given `applied(u)` for this period instead of the controller's `u`:
+    /// a shot that starts mid-trace applies the mean breakaway force of
+    /// its first period, which no controller state reproduces smoothly.
+    #[inline]
+    pub fn step_applying(
+        &mut self,
+        applied: impl FnOnce(f64) -> f64,
+        on_event: &mut impl FnMut(Event),
+    ) -> Sample {
         let x_read = match &mut self.noise {
             None => self.state.x_m,
             Some(n) => self.state.x_m + n.normal.sample(&mut n.rng),
         };
-        let u = self.controller.update(x_read, self.state.v_mps);
+        let u = applied(self.controller.update(x_read, self.state.v_mps));
         let sample = Sample {
             t_s: self.t_s,
             x_m: self.state.x_m,

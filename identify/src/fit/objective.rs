@@ -9,7 +9,7 @@
 //! What is left is the slip's shape and its rest position: what the
 //! slipping force decides.
 
-use crate::controller::{quantize_nearest, quantize_output, Experiment, Rounding};
+use crate::controller::{quantize_nearest, Experiment, Rounding};
 use crate::friction::{Direction, FrictionModel};
 use crate::simulate::Simulator;
 
@@ -78,10 +78,8 @@ impl Path {
     }
 }
 
-/// The force the controller applies in the period in which the mass breaks
-/// away from rest at `x_m` towards `d`: the first output beyond the static
-/// level, half a period's ramp on when the ramp outruns the output's
-/// quantum (the breakaway then falls anywhere within one period's step).
+/// The force the controller applies, on average, in the period in which the
+/// mass breaks away from rest at `x_m` towards `d`: see [`breakaway_sum`].
 pub(crate) fn breakaway_force_n(
     model: &FrictionModel,
     exp: &Experiment,
@@ -91,46 +89,42 @@ pub(crate) fn breakaway_force_n(
     breakaway_sum(model, exp, x_m, d).1
 }
 
-/// `(controller sum, output)` of the breakaway period.
+/// `(controller sum, output)` of the breakaway period, each its mean over
+/// where the ramp and the static level fall within the output's quantum.
+///
+/// The mass breaks away in the first period whose output passes Fs. The
+/// sum climbs `step` a period, so it lands anywhere within one step past
+/// the edge where the output first passes Fs: half a step on, on average.
+/// That edge lies within a quantum of Fs: half a quantum above it under a
+/// truncating output (which gives `sum - q / 2` on average), on it under a
+/// rounding one. The exact edge is a staircase in Fs, flat over every
+/// quantum, that no search can descend; its mean is off by at most half a
+/// quantum, which a fit's Fs absorbs (0.1-0.2 % of the level). The sum sets
+/// the integral the slip carries, and with it, through `Kp`, where the slip
+/// comes to rest: taking Fs itself for the edge, as if the output were
+/// exact, puts every rest `q / 2 Kp` too far (half a position quantum on
+/// the validation rigs), a bias in every slip.
 fn breakaway_sum(model: &FrictionModel, exp: &Experiment, x_m: f64, d: Direction) -> (f64, f64) {
     let fs = model.static_level_n(d);
     let s = d.sign();
     let q = exp.quantization.force_n;
-    let rounding = exp.quantization.force_rounding;
     let e = -quantize_nearest(exp.quantization.position_m, x_m);
     let step = (exp.controller.gains.ki * e * exp.controller.implementation.period_s()).abs();
-    // The first output level beyond the static level, and a sum that the
-    // output's rounding takes to it.
-    let first_level = || {
-        if q > 0.0 {
-            let k = if s > 0.0 {
-                (fs / q).floor() + 1.0
-            } else {
-                (fs / q).ceil() - 1.0
-            };
-            match rounding {
-                Rounding::Floor => (k + 0.5) * q,
-                Rounding::Nearest => k * q,
-            }
-        } else {
-            fs + s * 1e-9 * fs.abs().max(1.0)
-        }
+    let edge = match exp.quantization.force_rounding {
+        Rounding::Floor => fs + 0.5 * q,
+        Rounding::Nearest => fs,
     };
-    let sum = if step <= q || q == 0.0 && step == 0.0 {
-        // The output climbs a quantum at a time: it breaks away on the
-        // first level past Fs.
-        first_level()
-    } else {
-        // Each period's step outruns the quantum: the breakaway falls
-        // anywhere within one step past Fs; its mean is half a step on.
-        let sum = fs + s * 0.5 * step;
-        if (quantize_output(q, sum, rounding) - fs) * s > 0.0 {
-            sum
-        } else {
-            first_level()
-        }
-    };
-    (sum, quantize_output(q, sum, rounding))
+    // The output: the first level past Fs (half a quantum on, on average)
+    // while the ramp climbs less than a quantum a period, half a step on
+    // when it climbs more.
+    (edge + s * 0.5 * step, fs + s * 0.5 * step.max(q))
+}
+
+fn shot_x_m(shot: &Shot) -> f64 {
+    match shot.start {
+        ShotStart::Breakaway { x_m, .. } => x_m,
+        ShotStart::Known => 0.0,
+    }
 }
 
 /// Simulates one shot over `horizon_s` from its start.
@@ -166,7 +160,8 @@ pub(crate) fn simulate_shot(
         // The period that breaks the mass free carries the kick the noise
         // in the controller's reading gave it; the periods after it carry
         // the smooth ramp, which was that far short of the level.
-        sim.step(&mut |_| {});
+        let applied = breakaway_force_n(model, exp, shot_x_m(shot), direction);
+        sim.step_applying(|_| applied, &mut |_| {});
         x.push(sim.state().x_m);
         v.push(sim.state().v_mps);
         sim.controller_mut()

@@ -130,9 +130,7 @@ pub(crate) fn estimates(
             return None;
         }
         let b = j.transpose() * j;
-        let binv = b
-            .clone()
-            .svd(true, true)
+        let binv = svd_of(&b)?
             .pseudo_inverse(1e-10 * b.max().abs().max(f64::MIN_POSITIVE))
             .ok()?;
         let mut meat = DMatrix::<f64>::zeros(k, k);
@@ -150,10 +148,8 @@ pub(crate) fn estimates(
     });
     // The covariance in z by the SVD's pseudo-inverse: directions whose
     // singular value is below 1e-8 of the largest are unconstrained.
-    let sd: Vec<Option<f64>> = match j {
-        Some(j) => {
-            let jtj = j.transpose() * j;
-            let svd = jtj.clone().svd(true, true);
+    let sd: Vec<Option<f64>> = match j.and_then(|j| svd_of(&(j.transpose() * j))) {
+        Some(svd) => {
             let smax = svd.singular_values.max();
             let free = svd
                 .singular_values
@@ -254,6 +250,17 @@ pub(crate) fn estimates(
             }
         })
         .collect()
+}
+
+/// The SVD of `m`, or `None` where it has no meaning or does not converge:
+/// nalgebra's iteration never ends on a matrix with a NaN or an infinity
+/// (a Jacobian taken where the cost blows up), so those are refused first,
+/// and the sweeps are capped.
+fn svd_of(m: &DMatrix<f64>) -> Option<nalgebra::SVD<f64, nalgebra::Dyn, nalgebra::Dyn>> {
+    if !m.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    m.clone().try_svd(true, true, f64::EPSILON, 10_000)
 }
 
 #[cfg(test)]
