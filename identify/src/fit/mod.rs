@@ -489,61 +489,96 @@ fn fit_family(
             sum_sq(&r)
         })
     };
-    // Starts: the best grid points of each direction, combined. The
-    // shooting cost is a smooth least-squares problem, so each start is
-    // first taken down its valley by Levenberg-Marquardt (the slipping level
-    // and the viscous slope trade along a narrow, curved valley that a
-    // simplex crawls along and can collapse in); Nelder-Mead then searches
-    // around the best of them, and a last polish finds the bottom.
-    let (starts, scan_evals) = start::starts(m, exp, spec, options.starts.max(1) + 2);
+    // Starts: the best grid points of each direction. The shooting cost is
+    // a smooth least-squares problem, and it separates by direction: a slip
+    // towards +x is shaped by Fs+ and the positive curve alone. So each
+    // direction is searched on its own, over its half of the parameters and
+    // its half of the shots: Levenberg-Marquardt takes each start down its
+    // valley (the slipping level, the drop, its velocity and the viscous
+    // slope trade along narrow, curved valleys that a simplex crawls along
+    // and can collapse in), Nelder-Mead searches around the best of them,
+    // and Levenberg-Marquardt finds the bottom. A joint polish over both
+    // directions and every shot (the start-up's included) ends it.
+    let n_starts = options.starts.max(1) + 3;
+    let (starts, scan_evals) = start::starts(m, exp, spec, n_starts);
     budget.evaluations.fetch_add(scan_evals, Ordering::Relaxed);
-    let mut evals_polish = 0;
-    let mut best: Option<(Vec<f64>, f64)> = None;
-    for z0 in starts {
-        if budget.exhausted() {
-            break;
+    let mut z_joint = starts[0].clone();
+    let mut iterations = 0;
+    let mut converged = true;
+    let mut evals_dir = 0;
+    let per_direction = share.saturating_sub(scan_evals).max(80) / 2;
+    for d in [Direction::Positive, Direction::Negative] {
+        let idx: Vec<usize> = (0..spec.len())
+            .filter(|&i| spec.params[i].kind.direction() == d)
+            .collect();
+        if idx.is_empty() || m.shots.iter().all(|s| s.direction() != Some(d)) {
+            continue;
         }
-        let (z, c, e) = uncertainty::polish(&res, &z0, 12);
-        evals_polish += e;
-        budget.evaluations.fetch_add(e, Ordering::Relaxed);
-        if best.as_ref().is_none_or(|b| c < b.1) {
-            best = Some((z, c));
-        }
-    }
-    let (z_lm, c_lm) = best.unwrap_or_else(|| {
-        let z = start::starts(m, exp, spec, 1).0.remove(0);
-        let c = cost(&z);
-        (z, c)
-    });
-    let steps: Vec<f64> = spec
-        .params
-        .iter()
-        .map(|p| {
-            if matches!(p.kind, params::Kind::Fs(_)) {
-                0.05
-            } else {
-                0.3
+        let base = z_joint.clone();
+        let embed = |zd: &[f64]| {
+            let mut z = base.clone();
+            for (k, &i) in idx.iter().enumerate() {
+                z[i] = zd[k];
             }
-        })
-        .collect();
-    let per_run = share.saturating_sub(scan_evals + evals_polish).max(40);
-    let run = nelder_mead(
-        &cost,
-        spec.family,
-        budget,
-        z_lm.clone(),
-        &steps,
-        options.cost_tolerance,
-        per_run,
-    );
-    let converged = run.converged;
-    let iterations = run.iterations;
-    let (mut z, mut c) = if run.cost < c_lm {
-        (run.z, run.cost)
-    } else {
-        (z_lm, c_lm)
-    };
-    let mut evals_polish = 0;
+            z
+        };
+        let res_d = |zd: &[f64]| -> Option<Vec<f64>> {
+            let model = spec.model(&embed(zd)).ok()?;
+            Some(residuals(m, exp, &model, Shots::Breaking(d)))
+        };
+        let cost_d = |zd: &[f64]| -> f64 {
+            res_d(zd).map_or(MAX_RESIDUAL * MAX_RESIDUAL * m.x.len() as f64, |r| {
+                sum_sq(&r)
+            })
+        };
+        let mut best: Option<(Vec<f64>, f64)> = None;
+        for z0 in &starts {
+            if budget.exhausted() {
+                break;
+            }
+            let zd0: Vec<f64> = idx.iter().map(|&i| z0[i]).collect();
+            let (zd, c, e) = uncertainty::polish(&res_d, &zd0, 15);
+            evals_dir += e;
+            budget.evaluations.fetch_add(e, Ordering::Relaxed);
+            if best.as_ref().is_none_or(|b| c < b.1) {
+                best = Some((zd, c));
+            }
+        }
+        let Some((zd, c)) = best else { continue };
+        let steps: Vec<f64> = idx
+            .iter()
+            .map(|&i| {
+                if matches!(spec.params[i].kind, params::Kind::Fs(_)) {
+                    0.05
+                } else {
+                    0.3
+                }
+            })
+            .collect();
+        let run = nelder_mead(
+            &cost_d,
+            spec.family,
+            budget,
+            zd.clone(),
+            &steps,
+            options.cost_tolerance,
+            per_direction.saturating_sub(evals_dir / 2).max(40),
+        );
+        iterations += run.iterations;
+        converged &= run.converged;
+        let (mut zd, c) = if run.cost < c { (run.z, run.cost) } else { (zd, c) };
+        if !budget.exhausted() {
+            let (zp, cp, e) = uncertainty::polish(&res_d, &zd, 10);
+            evals_dir += e;
+            budget.evaluations.fetch_add(e, Ordering::Relaxed);
+            if cp < c {
+                zd = zp;
+            }
+        }
+        z_joint = embed(&zd);
+    }
+    let (mut z, mut c) = (z_joint.clone(), cost(&z_joint));
+    let mut evals_polish = 1;
     if !budget.exhausted() {
         let (zp, cp, e) = uncertainty::polish(&res, &z, 8);
         evals_polish += e;
