@@ -507,7 +507,15 @@ fn fit_family(
     let mut converged = true;
     let mut evals_dir = 0;
     let per_direction = share.saturating_sub(scan_evals).max(80) / 2;
-    for d in [Direction::Positive, Direction::Negative] {
+    // A start-up shot is shaped by both curves: a second sweep over the
+    // directions, from where the first left them, settles the coupling.
+    let sweeps = if m.shots.iter().any(|s| s.direction().is_none()) {
+        2
+    } else {
+        1
+    };
+    let plan = (0..sweeps).flat_map(|k| [(k, Direction::Positive), (k, Direction::Negative)]);
+    for (sweep, d) in plan {
         let idx: Vec<usize> = (0..spec.len())
             .filter(|&i| spec.params[i].kind.direction() == d)
             .collect();
@@ -532,7 +540,9 @@ fn fit_family(
             })
         };
         let mut best: Option<(Vec<f64>, f64)> = None;
-        for z0 in &starts {
+        let here = [z_joint.clone()];
+        let from: &[Vec<f64>] = if sweep == 0 { &starts } else { &here };
+        for z0 in from {
             if budget.exhausted() {
                 break;
             }

@@ -23,8 +23,9 @@ pub(crate) const MAX_RESIDUAL: f64 = 1e3;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Shots {
     All,
-    /// Only the slips breaking away towards one direction (and a start-up),
-    /// whose cost the other direction's slipping curve barely touches.
+    /// Only the slips breaking away towards one direction, whose cost the
+    /// other direction's slipping curve barely touches (and a start-up,
+    /// which both curves shape).
     Breaking(Direction),
 }
 
@@ -322,7 +323,9 @@ fn takes(which: Shots, shot: &Shot) -> bool {
     match (which, shot.direction()) {
         (Shots::All, _) => true,
         (Shots::Breaking(d), Some(s)) => d == s,
-        (Shots::Breaking(_), None) => false,
+        // A start-up may hunt across zero before its first stick: both
+        // curves shape it.
+        (Shots::Breaking(_), None) => true,
     }
 }
 

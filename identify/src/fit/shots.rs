@@ -15,7 +15,7 @@
 
 use crate::controller::Experiment;
 use crate::friction::Direction;
-use crate::trace::{Stick, Trace, TraceAnalysis, SHAPE_MIN_JUMP_TOLS};
+use crate::trace::{Stick, Trace, TraceAnalysis};
 
 /// Where a shot starts.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -126,13 +126,19 @@ fn crossing(t: &[f64], x: &[f64], from: usize, to: usize, level: f64, dir: f64) 
     })
 }
 
+/// The smallest slip (in rest tolerances) that becomes a shot. Small slips
+/// carry what tells the classes apart near the end of a converging run
+/// (Coulomb creeps off a stick, a class-U curve jumps), so the bar is low:
+/// far enough for the slip's path to rise out of the position noise.
+const SHOT_MIN_JUMP_TOLS: f64 = 4.0;
+
 pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Measured {
     let (t, x) = (trace.t_s(), trace.x_m());
     let n = t.len();
     let q = exp.quantization.position_m;
     let sigma_x_m = a.noise_m.max(q / 12f64.sqrt()).max(1e-7);
     let tail = tail_samples(a.log_interval_s);
-    let min_jump = SHAPE_MIN_JUMP_TOLS * a.rest_tolerance_m;
+    let min_jump = SHOT_MIN_JUMP_TOLS * a.rest_tolerance_m;
     let mut shots = Vec::new();
     let sticks = &a.sticks;
 
