@@ -16,7 +16,7 @@
 use std::sync::atomic::AtomicBool;
 
 use identify::controller::Experiment;
-use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, FitProgress, StaticLevels};
+use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, FitProgress, Objective, StaticLevels};
 use identify::friction::{Direction, FrictionModel};
 use identify::simulate::{simulate, Record, SimOptions};
 use identify::synthetic::{rig_trace, LoggerOptions};
@@ -116,6 +116,20 @@ fn main() {
             })
             .map(|p| format!("{} [{:.3}, {:.3}]", p.name, p.lower, p.upper))
             .collect();
+        // Which kind a failure is: the truth scoring below the fit means
+        // the search missed it; above, the cost prefers the wrong model.
+        let truth_chi2 = Objective::new(&trace, &exp_fit)
+            .map(|o| o.chi2(&truth).0)
+            .unwrap_or(f64::NAN);
+        let candidates: Vec<String> = rep
+            .candidates
+            .iter()
+            .map(|c| format!("{} {:.1}", c.family.name(), c.cost))
+            .collect();
+        println!(
+            "seed {seed}: chi2 truth {truth_chi2:.1}, candidates {}",
+            candidates.join(", ")
+        );
         println!(
             "seed {seed}: {} Fs {:+.2} % / {:+.2} %, F_o {:+.2} % / {:+.2} %, curve {:.2} % / {:.2} %, intervals missing the truth: {}",
             rep.family.name(),

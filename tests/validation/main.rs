@@ -235,7 +235,7 @@ fn assert_within_limits(name: &str) {
 }
 
 #[test]
-#[ignore = "the truth scores lower than the fit on val_01 (2312 vs 2456), val_06 (2197 vs 2231), val_07 (802 vs 1124) and val_11 (330 vs 343): search failures"]
+#[ignore = "the truth scores lower than the fit on val_06 (2174.5 vs 2224.7): the exponential search stops in a neighbouring valley"]
 fn the_search_finds_the_best_point_of_its_own_cost_on_every_case() {
     for s in scores() {
         assert!(
@@ -250,7 +250,7 @@ fn the_search_finds_the_best_point_of_its_own_cost_on_every_case() {
 }
 
 #[test]
-#[ignore = "14 of 46 intervals contain the truth: the intervals are too narrow for the systematic misfit the noise leaves"]
+#[ignore = "18 of 57 intervals contain the truth: stiction and Coulomb intervals mostly do, the exponential and general shape parameters (drop, v_o, b) miss by 5-50 half-widths"]
 fn ninety_percent_of_the_identifiable_intervals_contain_the_truth() {
     let covered: usize = scores().iter().map(|s| s.covered).sum();
     let total: usize = scores().iter().map(|s| s.intervals).sum();
@@ -277,11 +277,6 @@ macro_rules! within_limits {
     )*};
 }
 
-within_limits!(val_04, val_06, val_07, val_09, val_10, val_11, val_12);
 within_limits!(
-    val_01: "exponential chosen over stiction (F_o 77 % off): the stiction search stops at chi2 3000 while the truth scores 2312 (a search failure)",
-    val_02: "Coulomb start-up: stiction chosen (chi2 205.3 against the truth's 207.7) and Fs 4 % off: the cost cannot yet tell a 2 % drop from none under the controller's noise",
-    val_03: "general truth, exponential chosen (F_o 20 % off); the fit's chi2 3375 is below the truth's 3809: the cost prefers the wrong model",
-    val_05: "3 % drop with large viscous: coulomb chosen; the class is wrong",
-    val_08: "general truth and family right, F_o 7 % off"
+    val_01, val_02, val_03, val_04, val_05, val_06, val_07, val_08, val_09, val_10, val_11, val_12
 );

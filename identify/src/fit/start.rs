@@ -56,9 +56,18 @@ fn grid(family: Family) -> Vec<[f64; 4]> {
     g
 }
 
+/// Where the grid puts a fitted static level, relative to the centre of its
+/// range (the level the breakaway readings point to). The readings can be
+/// off by a few per cent (a creeping breakaway, the noise's kicks), and
+/// Coulomb's slips, which leave the plateau at the slipping level itself,
+/// change shape so fast with Fs that a search started on the wrong side of
+/// the right level can stall.
+const FS_OFFSETS: [f64; 3] = [0.0, -0.04, 0.04];
+
 /// `z` with both directions' shape parameters set from `plus` and `minus`
-/// and the static levels (if fitted) at their centre.
-fn z_for(spec: &Spec, plus: &[f64; 4], minus: &[f64; 4]) -> Vec<f64> {
+/// (the fifth entry: the static level's offset from its centre, as a
+/// fraction of it).
+fn z_for(spec: &Spec, plus: &[f64; 5], minus: &[f64; 5]) -> Vec<f64> {
     spec.params
         .iter()
         .map(|p| {
@@ -68,7 +77,7 @@ fn z_for(spec: &Spec, plus: &[f64; 4], minus: &[f64; 4]) -> Vec<f64> {
                 minus
             };
             let v = match p.kind {
-                Kind::Fs(_) => 0.5 * (p.lo + p.hi),
+                Kind::Fs(_) => 0.5 * (p.lo + p.hi) * (1.0 + g[4]),
                 Kind::F0Frac(_) => g[0],
                 Kind::DropFrac(_) => g[1],
                 Kind::V0(_) => g[2],
@@ -88,7 +97,12 @@ pub(crate) fn starts(
     spec: &Spec,
     count: usize,
 ) -> (Vec<Vec<f64>>, u64) {
-    let g = grid(spec.family);
+    let fitted_fs = spec.params.iter().any(|p| matches!(p.kind, Kind::Fs(_)));
+    let offsets: &[f64] = if fitted_fs { &FS_OFFSETS } else { &FS_OFFSETS[..1] };
+    let g: Vec<[f64; 5]> = grid(spec.family)
+        .into_iter()
+        .flat_map(|p| offsets.iter().map(move |&o| [p[0], p[1], p[2], p[3], o]))
+        .collect();
     let scores: Vec<(f64, f64)> = g
         .iter()
         .map(|p| {
@@ -138,6 +152,7 @@ mod tests {
         for family in Family::ALL {
             let spec = Spec::new(family, (1.5, -1.3), false, 100.0, 0.0);
             for p in grid(family) {
+                let p = [p[0], p[1], p[2], p[3], 0.0];
                 let z = z_for(&spec, &p, &p);
                 assert!(spec.model(&z).is_ok(), "{family:?} {p:?}");
             }
