@@ -33,8 +33,12 @@ pub enum Command {
 pub enum TokenCommand {
     /// Create a token for a lab (the lab is created if new); prints the token alone on the last line.
     Create {
+        /// Name of the lab the token is for (created if new); every resource
+        /// made with the token belongs to this lab.
         #[arg(long)]
         lab: String,
+        /// The database the service runs on: `postgres://...`, or a SQLite
+        /// file (`sqlite://path` or a path).
         #[arg(long, env = "DATABASE_URL", default_value = DEFAULT_DATABASE_URL)]
         database_url: String,
     },
@@ -43,6 +47,8 @@ pub enum TokenCommand {
         /// The token as `token create` printed it.
         #[arg(long)]
         token: String,
+        /// The database the service runs on: `postgres://...`, or a SQLite
+        /// file (`sqlite://path` or a path).
         #[arg(long, env = "DATABASE_URL", default_value = DEFAULT_DATABASE_URL)]
         database_url: String,
     },
@@ -56,7 +62,7 @@ pub struct ServeConfig {
     /// `postgres://...` for PostgreSQL, otherwise a SQLite file (`sqlite://path` or a path).
     #[arg(long, env = "DATABASE_URL", default_value = DEFAULT_DATABASE_URL)]
     pub database_url: String,
-    /// Fit workers in this process (default: the number of cores).
+    /// Fit workers in this process, each running one fit at a time (default: the number of cores).
     #[arg(long, env = "STICKSLIP_WORKERS")]
     pub workers: Option<usize>,
     /// Database connections (readers, for SQLite; the writer is one connection).
@@ -99,7 +105,7 @@ pub struct ServeConfig {
         default_value_t = 60.0
     )]
     pub idempotency_reservation_s: f64,
-    /// Log format: `json` or `text`.
+    /// Log format on stderr: `json` (one JSON object a line) or `text`; filtered by `RUST_LOG`.
     #[arg(long, env = "STICKSLIP_LOG_FORMAT", default_value = "json")]
     pub log_format: String,
 }

@@ -31,13 +31,15 @@ fn load_trace(path: &PathBuf) -> anyhow::Result<identify::trace::Trace> {
 /// Arguments of `analyze`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct AnalyzeArgs {
-    /// Trace CSV: header t,x,u (s, m, N), any column order.
-    #[arg(long)]
+    /// Trace CSV: header t,x,u (s, m, N), any column order (docs/formats.md).
+    #[arg(long, value_name = "FILE")]
     pub trace: PathBuf,
-    /// Experiment metadata JSON (SPEC §6).
-    #[arg(long)]
+    /// Experiment metadata JSON the trace was taken with (docs/formats.md): the
+    /// position quantum sets the rest tolerance.
+    #[arg(long, value_name = "FILE")]
     pub meta: PathBuf,
-    /// Print exactly one JSON document.
+    /// Print exactly one JSON document (the trace analysis of docs/formats.md)
+    /// instead of the summary. Default: the summary.
     #[arg(long)]
     pub json: bool,
 }
@@ -94,24 +96,36 @@ pub fn run_analyze(args: &AnalyzeArgs, out: &mut dyn Write) -> anyhow::Result<()
 /// Arguments of `fit`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct FitArgs {
-    #[arg(long)]
+    /// Trace CSV to fit: header t,x,u (s, m, N), any column order (docs/formats.md).
+    #[arg(long, value_name = "FILE")]
     pub trace: PathBuf,
-    #[arg(long)]
+    /// Experiment metadata JSON the trace was taken with: mass, controller,
+    /// quantization, optional initial state (docs/formats.md).
+    #[arg(long, value_name = "FILE")]
     pub meta: PathBuf,
-    /// PD sticking-limits CSV: fixes the static levels and gives the bounds
-    /// the compensator must exceed. Without it the levels are fitted.
-    #[arg(long)]
+    /// PD sticking-limits CSV (header kp,x_low,x_high; N/m, m, m): fixes the
+    /// static levels and gives the bounds the compensator must exceed.
+    /// Default: none, the static levels are fitted from the trace.
+    #[arg(long, value_name = "FILE")]
     pub sticking_limits: Option<PathBuf>,
-    /// auto | coulomb | stiction | exponential | general
+    /// Slipping-force family: auto (fit every family, pick by quasi-AIC),
+    /// coulomb, stiction, exponential or general.
     #[arg(long, default_value = "auto")]
     pub family: String,
+    /// Seed of the multi-start search: the same inputs and seed give the same fit.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Budget of simulator runs.
+    /// Budget of simulator runs (cost evaluations) over every family.
     #[arg(long, default_value_t = identify::fit::FitOptions::default().max_evaluations)]
     pub max_evaluations: u64,
+    /// Print exactly one JSON document (the fit result of docs/formats.md)
+    /// instead of the summary. Warnings go to stderr either way.
     #[arg(long)]
     pub json: bool,
+    /// Exit with status 1 when the fit has any warning (the result is still
+    /// printed). Default: warnings are printed and the exit status is 0.
+    #[arg(long)]
+    pub strict: bool,
 }
 
 pub fn run_fit(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<()> {
@@ -235,18 +249,19 @@ pub fn run_fit(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<()> {
 /// Arguments of `simulate`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct SimulateArgs {
-    /// Friction model JSON (SPEC §6).
-    #[arg(long)]
+    /// Friction model JSON (docs/formats.md), e.g. the `model` of a fit result.
+    #[arg(long, value_name = "FILE")]
     pub model: PathBuf,
-    /// Experiment metadata JSON: the controller and the initial state.
-    #[arg(long)]
+    /// Experiment metadata JSON: the controller and the initial state, which
+    /// is required here (docs/formats.md).
+    #[arg(long, value_name = "FILE")]
     pub meta: PathBuf,
-    /// Simulated time (s).
-    #[arg(long)]
+    /// Simulated time, in seconds.
+    #[arg(long, value_name = "SECONDS")]
     pub duration: f64,
-    /// Interval between printed rows (s); default: every controller sample
-    /// (sampled) or every millisecond (continuous).
-    #[arg(long)]
+    /// Interval between printed rows, in seconds. Default: every controller
+    /// sample (sampled) or every millisecond (continuous).
+    #[arg(long, value_name = "SECONDS")]
     pub every: Option<f64>,
 }
 
@@ -284,14 +299,18 @@ pub fn run_simulate(args: &SimulateArgs, out: &mut dyn Write) -> anyhow::Result<
 /// Arguments of `limit-cycle`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct LimitCycleArgs {
-    #[arg(long)]
+    /// Friction model JSON (docs/formats.md), e.g. the `model` of a fit result.
+    #[arg(long, value_name = "FILE")]
     pub model: PathBuf,
-    /// Experiment metadata JSON with a pid law.
-    #[arg(long)]
+    /// Experiment metadata JSON with a pid law: mass, gains, quantization
+    /// (docs/formats.md).
+    #[arg(long, value_name = "FILE")]
     pub meta: PathBuf,
-    /// Number of map points over [0.25, 1.1] x_H.
+    /// Number of map points (starting positions x_i) over [0.25, 1.1] x_H.
     #[arg(long, default_value_t = MapOptions::default().points)]
     pub points: usize,
+    /// Print exactly one JSON document (map, quadratic fit, fixed point, slope)
+    /// instead of the summary. Default: the summary.
     #[arg(long)]
     pub json: bool,
 }
@@ -357,21 +376,22 @@ pub fn run_limit_cycle(args: &LimitCycleArgs, out: &mut dyn Write) -> anyhow::Re
 /// Arguments of `evaluate`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct EvaluateArgs {
-    /// Trace CSV: header t,x,u (s, m, N), any column order.
-    #[arg(long)]
+    /// Trace CSV: header t,x,u (s, m, N), any column order (docs/formats.md).
+    #[arg(long, value_name = "FILE")]
     pub trace: PathBuf,
-    /// Experiment metadata JSON the trace was taken with.
-    #[arg(long)]
+    /// Experiment metadata JSON the trace was taken with (docs/formats.md).
+    #[arg(long, value_name = "FILE")]
     pub meta: PathBuf,
     /// Friction model JSON to evaluate (the `model` document of a fit).
-    #[arg(long)]
+    #[arg(long, value_name = "FILE")]
     pub model: PathBuf,
-    /// Print exactly one JSON document.
+    /// Print exactly one JSON document (the evaluation of docs/formats.md)
+    /// instead of the summary. Default: the summary.
     #[arg(long)]
     pub json: bool,
     /// Also write the simulated slips laid over the log to this CSV
-    /// (shot, t, x_measured, x_simulated; s, m, m).
-    #[arg(long)]
+    /// (shot, t, x_measured, x_simulated; -, s, m, m). Default: none.
+    #[arg(long, value_name = "FILE")]
     pub overlay: Option<PathBuf>,
 }
 

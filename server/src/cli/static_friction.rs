@@ -1,4 +1,4 @@
-//! `stickslip static-friction FILE.csv [--json]`: SPEC §5.1 on a local
+//! `stickslip static-friction FILE.csv [--json]`: static friction on a local
 //! sticking-limits table.
 
 use std::io::Write;

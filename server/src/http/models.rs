@@ -30,7 +30,7 @@ pub struct ModelView {
     pub fit_id: String,
     pub created_at: String,
     pub family: FamilyDto,
-    /// SPEC §6 friction model: what `POST /v1/rigs/{id}/traces/{trace_id}/evaluate` takes.
+    /// Friction model (docs/formats.md): what `POST /v1/rigs/{id}/traces/{trace_id}/evaluate` takes.
     pub model: FrictionModelDto,
     /// Compensator levels for the rig's PD gains.
     pub compensation: CompensationDto,

@@ -1,6 +1,6 @@
-//! `POST /v1/rigs/{id}/sticking-limits`: a PD sticking-limit table (SPEC §6
-//! CSV `kp,x_low,x_high`), answered with the static-friction estimate of
-//! SPEC §5.1, computed at once.
+//! `POST /v1/rigs/{id}/sticking-limits`: a PD sticking-limit table (CSV
+//! `kp,x_low,x_high`, docs/formats.md), answered with the static-friction
+//! estimate, computed at once.
 
 use axum::body::Bytes;
 use axum::extract::{Path, State};
@@ -38,7 +38,7 @@ pub struct StickingLimitsUploaded {
     #[schema(example = "sticking_limits")]
     pub kind: String,
     pub rows: usize,
-    /// SPEC §6 static-friction estimate.
+    /// Static-friction estimate (docs/formats.md).
     pub estimate: StaticFrictionDto,
     pub created_at: String,
 }
@@ -69,7 +69,7 @@ pub fn derive_from_body(body: &[u8]) -> Result<StaticFrictionDto, ApiError> {
         ("Idempotency-Key" = Option<String>, Header, description = "A retry with the same key and body returns the first response; no second dataset is stored.", pattern = "^[!-~]([ -~]{0,253}[!-~])?$", max_length = 255),
     ),
     request_body(content = String, content_type = "text/csv",
-        description = "SPEC §6 sticking limits: header `kp,x_low,x_high` (N/m, m, m), one row per trial, `x_low < 0 < x_high`; columns in any order.",
+        description = "Sticking limits (docs/formats.md): header `kp,x_low,x_high` (N/m, m, m), one row per trial, `x_low < 0 < x_high`; columns in any order.",
         example = "kp,x_low,x_high\n8,-0.221,0.178\n10,-0.171,0.145\n12,-0.146,0.121\n"),
     responses(
         (status = 201, description = "Stored; the estimate computed at once", body = StickingLimitsUploaded, headers(("Location" = String, description = "/v1/rigs/{rig}/sticking-limits/{id}")), links(("GetStickingLimits" = (operation_id = "get_sticking_limits", parameters(("id" = "$response.body#/rig_id"), ("dataset_id" = "$response.body#/id")))))),

@@ -1,12 +1,12 @@
-//! `POST /v1/rigs/{id}/traces`: a PID limit-cycle trace (SPEC §6 CSV
+//! `POST /v1/rigs/{id}/traces`: a PID limit-cycle trace (docs/formats.md: CSV
 //! `t,x,u`, any column order) with its experiment metadata, answered with
-//! the trace analysis of SPEC §5.2.
+//! the trace analysis of docs/formats.md.
 //!
 //! **How the metadata travels.** The body is the CSV exactly as the rig
 //! logged it; the experiment metadata goes in one request header,
 //! `Experiment-Metadata`, as one-line JSON. The header is read as a JSON
 //! merge patch (RFC 7396) over the rig's stored defaults (`mass_kg`,
-//! `controller`, `quantization`): a complete SPEC §6 document works, and so
+//! `controller`, `quantization`): a complete metadata document works, and so
 //! does just `{"initial_state": {"x_m": 0.3, "v_mps": 0}}`. Without the
 //! header the rig's defaults apply with no initial state (the trace starts
 //! on the cycle). Keeping the body pure CSV means a logger's file can be sent
@@ -64,7 +64,7 @@ pub struct TraceUploaded {
     /// `header` (merged over the rig's defaults) or `rig_defaults`.
     pub metadata_source: MetadataSource,
     /// The experiment the trace was taken with, as resolved and validated
-    /// (SPEC §6, every setting its controller takes explicit).
+    /// (docs/formats.md, every setting its controller takes explicit).
     pub experiment: ExperimentDto,
     pub analysis: TraceAnalysisDto,
     pub created_at: String,
@@ -154,12 +154,12 @@ pub fn rederive(
     params(
         ("id" = String, Path, description = "Rig id"),
         ("Experiment-Metadata" = Option<String>, Header,
-            description = "One-line JSON: SPEC §6 experiment metadata, read as a JSON merge patch (RFC 7396) over the rig's defaults. Absent: the rig's defaults with no initial state.",
+            description = "One-line JSON: experiment metadata (docs/formats.md), read as a JSON merge patch (RFC 7396) over the rig's defaults. Absent: the rig's defaults with no initial state.",
             example = r#"{"initial_state":{"x_m":0.3,"v_mps":0.0}}"#),
         ("Idempotency-Key" = Option<String>, Header, description = "A retry with the same key, body and metadata returns the first response; no second trace is stored.", pattern = "^[!-~]([ -~]{0,253}[!-~])?$", max_length = 255),
     ),
     request_body(content = String, content_type = "text/csv",
-        description = "SPEC §6 trace: header `t,x,u` (s, m, N) in any order, time strictly increasing, any logging rate.",
+        description = "Trace (docs/formats.md): header `t,x,u` (s, m, N) in any order, time strictly increasing, any logging rate.",
         example = "t,x,u\n0.00,0.3000,-6.0\n0.01,0.3000,-6.0\n0.02,0.3000,-6.0\n"),
     responses(
         (status = 201, description = "Stored; the analysis computed at once", body = TraceUploaded, headers(("Location" = String, description = "/v1/rigs/{rig}/traces/{id}")), links(("GetTrace" = (operation_id = "get_trace", parameters(("id" = "$response.body#/rig_id"), ("trace_id" = "$response.body#/id")))), ("EvaluateTrace" = (operation_id = "evaluate_trace", parameters(("id" = "$response.body#/rig_id"), ("trace_id" = "$response.body#/id")))), ("CreateFit" = (operation_id = "create_fit", request_body = json!({"trace_id": "$response.body#/id", "family": "coulomb", "options": {"max_evaluations": 20}}))))),
@@ -333,7 +333,7 @@ async fn lab_trace(
 #[utoipa::path(
     post, path = "/v1/rigs/{id}/traces/{trace_id}/evaluate", tag = "models", operation_id = "evaluate_trace",
     params(("id" = String, Path, description = "Rig id"), ("trace_id" = String, Path, description = "Trace id")),
-    request_body(content = FrictionModelDto, description = "A SPEC §6 friction model: the `model` of `GET /v1/models/{id}`, or one of your own (e.g. Table 4.11's)."),
+    request_body(content = FrictionModelDto, description = "A friction model (docs/formats.md): the `model` of `GET /v1/models/{id}`, or one of your own (e.g. Table 4.11's)."),
     responses(
         (status = 200, description = "The model's misfit to the trace, as the fit's cost sees it, by slip and reading", body = EvaluationDto),
         (status = 400, description = "Malformed JSON", body = Problem, content_type = "application/problem+json"),

@@ -60,7 +60,7 @@ pub struct Rig {
     pub id: String,
     pub lab_id: String,
     pub name: String,
-    /// JSON: `{mass_kg, controller, quantization}` (SPEC §6 without `initial_state`).
+    /// JSON: `{mass_kg, controller, quantization}` (docs/formats.md: without `initial_state`).
     pub defaults: String,
     pub created_at_ms: i64,
 }

@@ -1,4 +1,4 @@
-//! The trace analysis document (SPEC §5.2): what a trace upload answers and
+//! The trace analysis document (docs/formats.md): what a trace upload answers and
 //! what a fit result carries as `analysis`.
 
 use identify::trace::{Motion, Side, SideStats, TraceAnalysis};
@@ -104,7 +104,7 @@ pub struct SlipDto {
     pub mean_force_n: f64,
 }
 
-/// SPEC §5.2 trace analysis: stick intervals, stick positions and breakaway
+/// Trace analysis (docs/formats.md): stick intervals, stick positions and breakaway
 /// forces per side, dwell times, period, limit cycle or converging, possible
 /// slip classes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]

@@ -1,4 +1,4 @@
-//! Experiment metadata JSON (SPEC §6): what the rig ran with, ⇄
+//! Experiment metadata JSON (docs/formats.md): what the rig ran with, ⇄
 //! [`identify::controller::Experiment`].
 //!
 //! Strict on purpose: unknown fields are errors (a misspelt
@@ -45,32 +45,38 @@ pub enum RoundingDto {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerDto {
+    /// `pd`, `pid`, or `compensated` (PD + the nonlinear compensation of ch. 5).
     pub law: LawDto,
+    /// `sampled` (the rig's digital controller) or `continuous` (the dissertation's simulations).
     pub implementation: ImplementationDto,
+    /// Proportional gain Kp (N/m).
     pub kp: f64,
+    /// Derivative gain Kd (N·s/m).
     pub kd: f64,
-    /// Required for `pid`; 0 or omitted otherwise.
+    /// Integral gain Ki (N/(m·s)). Required for `pid`; 0 or omitted otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ki: Option<f64>,
-    /// Required for `sampled`.
+    /// Controller sample rate (Hz). Required for `sampled`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rate_hz: Option<f64>,
-    /// `sampled` only; default 0 (no filter).
+    /// Low-pass filter of the position error, in samples per time constant
+    /// (`a = 1/(1+N)`). `sampled` only; default 0 (no filter).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub position_filter_samples: Option<f64>,
-    /// `sampled` only; default 0 (no filter).
+    /// Low-pass filter of the error's finite difference, in samples per time
+    /// constant. `sampled` only; default 0 (no filter).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub derivative_filter_samples: Option<f64>,
-    /// Omitted: no saturation.
+    /// Saturation of the output force, ± this (N). Omitted: no saturation.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub force_limit_n: Option<f64>,
-    /// `compensated` only, required there.
+    /// Compensator level `F~s+` (N, > 0). `compensated` only, required there.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fs_plus_tilde_n: Option<f64>,
-    /// `compensated` only, required there.
+    /// Compensator level `F~s-` (N, < 0). `compensated` only, required there.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fs_minus_tilde_n: Option<f64>,
-    /// `continuous` only; default `Implementation::DEFAULT_CONTINUOUS_STEP_S`.
+    /// Integration step (s). `continuous` only; default 1e-4 s.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub step_s: Option<f64>,
 }
@@ -79,13 +85,16 @@ pub struct ControllerDto {
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct QuantizationDto {
+    /// Position resolution (m); 0 = none.
     #[serde(default)]
     pub position_m: f64,
-    /// `continuous` only.
+    /// Velocity resolution (m/s); 0 = none. `continuous` only.
     #[serde(default)]
     pub velocity_mps: f64,
+    /// Force (D/A) resolution (N); 0 = none.
     #[serde(default)]
     pub force_n: f64,
+    /// How the output force is put on its grid: `nearest` or `floor` (a D/A that truncates).
     #[serde(default)]
     pub force_rounding: RoundingDto,
 }
@@ -94,7 +103,9 @@ pub struct QuantizationDto {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct InitialStateDto {
+    /// Position at t = 0 (m).
     pub x_m: f64,
+    /// Velocity at t = 0 (m/s); default 0.
     #[serde(default)]
     pub v_mps: f64,
 }
@@ -103,7 +114,9 @@ pub struct InitialStateDto {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ExperimentDto {
+    /// Moving mass (kg).
     pub mass_kg: f64,
+    /// The controller the rig ran.
     pub controller: ControllerDto,
     /// Omitted: no quantization.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -372,7 +385,7 @@ pub fn parse_experiment_json(text: &str) -> Result<Experiment, WireError> {
 }
 
 /// An experiment document that has been validated: the core type and its
-/// canonical SPEC §6 form (what is stored and shown: every setting its law
+/// canonical form (docs/formats.md) (what is stored and shown: every setting its law
 /// and implementation take explicit, resolutions of 0 meaning none; it
 /// parses back to the same experiment).
 #[derive(Debug, Clone, PartialEq)]

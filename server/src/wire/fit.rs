@@ -171,12 +171,13 @@ pub struct CompensationDto {
     pub fs_plus_n: f64,
     /// `F~s-` (N), applied for x > 0 inside the band.
     pub fs_minus_n: f64,
-    /// The smaller of eps+, eps- (m).
+    /// Compensator band width `eps`, the smaller of eps+, eps- (m).
     pub eps_m: f64,
     /// `x~_L = -F~s+/Kp` (m).
     pub x_low_m: f64,
     /// `x~_H = -F~s-/Kp` (m).
     pub x_high_m: f64,
+    /// The rig's proportional gain the levels are designed for (N/m).
     pub kp: f64,
     /// The smaller margin of a level above its bound (N).
     pub margin_n: f64,

@@ -1,4 +1,4 @@
-//! Wire formats of SPEC §6: the CSV and JSON that rigs, scripts and the
+//! Wire formats of docs/formats.md: the CSV and JSON that rigs, scripts and the
 //! HTTP API exchange. Only the server knows them; `identify` has no serde.
 //!
 //! Every parser validates twice: first the shape (columns, numbers, JSON

@@ -1,4 +1,4 @@
-//! Friction model JSON (SPEC §6; the field names are a contract) ⇄
+//! Friction model JSON (docs/formats.md; the field names are a contract) ⇄
 //! [`identify::friction::FrictionModel`].
 
 use identify::friction::{Direction, Family, FrictionModel, SlipCurve};
@@ -8,7 +8,9 @@ use utoipa::ToSchema;
 use super::experiment::from_json;
 use super::WireError;
 
-/// `family`.
+/// `family`: coulomb (F_o = Fs, no drop), stiction (|F_o| < |Fs|, no drop),
+/// exponential (F_o = Fs, a drop dF with velocity constant v_o), general (every
+/// parameter of eq. 4.9 free).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum FamilyDto {
@@ -48,15 +50,15 @@ impl From<Family> for FamilyDto {
 /// guessed wrong would be a valid, wrong model.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, ToSchema)]
 pub struct SlipCurveDto {
-    /// Slipping level at breakaway (N, signed by direction).
+    /// Slipping level at breakaway, `F_o` (N, signed by direction: > 0 in `slip_plus`, < 0 in `slip_minus`).
     pub f0_n: f64,
-    /// Drop of eq. 4.9 (N, signed by direction); may be omitted (0).
+    /// Drop `dF` of the slipping force from `F_o` at high speed (N, signed by direction); may be omitted (0).
     #[serde(default)]
     pub df_n: f64,
-    /// Velocity scale of the drop (m/s, signed by direction); may be omitted (0).
+    /// Velocity constant `v_o` of the drop (m/s, signed by direction); may be omitted (0).
     #[serde(default)]
     pub v0_mps: f64,
-    /// Viscous slope (N·s/m).
+    /// Viscous slope `b` (N·s/m, >= 0).
     pub b_nspm: f64,
 }
 
@@ -102,18 +104,24 @@ impl<'de> Deserialize<'de> for SlipCurveDto {
 }
 
 /// The model document. `alpha_mps` is required: it changes the physics
-/// (SPEC §2), so a model is never read without it.
+/// (a wide band delays breakaway), so a model is never read without it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 #[schema(example = json!({"family": "stiction", "fs_plus_n": 1.744, "fs_minus_n": -1.439, "alpha_mps": 0.01,
     "slip_plus": {"f0_n": 1.69, "df_n": 0.0, "v0_mps": 0.1, "b_nspm": 20.0},
     "slip_minus": {"f0_n": -1.39, "df_n": 0.0, "v0_mps": -0.1, "b_nspm": 3.0}}))]
 pub struct FrictionModelDto {
+    /// The slipping-force family: `coulomb`, `stiction`, `exponential` or `general`.
     pub family: FamilyDto,
+    /// Static friction level `Fs+` (N, > 0): the largest force the stuck mass holds against towards +x.
     pub fs_plus_n: f64,
+    /// Static friction level `Fs-` (N, < 0).
     pub fs_minus_n: f64,
+    /// Artificial zero (m/s, >= 0): a velocity with |v| <= alpha counts as stuck; 0 is the exact limit.
     pub alpha_mps: f64,
+    /// Slipping force for v > alpha (eq. 4.9 of w = v - alpha).
     pub slip_plus: SlipCurveDto,
+    /// Slipping force for v < -alpha (eq. 4.9 of w = v + alpha), every level negative.
     pub slip_minus: SlipCurveDto,
 }
 
@@ -159,7 +167,7 @@ pub fn parse_model_json(text: &str) -> Result<FrictionModel, WireError> {
     FrictionModel::try_from(&dto)
 }
 
-/// The model as SPEC §6's JSON, all fields explicit, full precision.
+/// The model as docs/formats.md's JSON, all fields explicit, full precision.
 pub fn model_to_json(m: &FrictionModel) -> serde_json::Value {
     serde_json::to_value(FrictionModelDto::from(m)).expect("plain data serializes")
 }

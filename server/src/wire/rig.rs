@@ -1,5 +1,5 @@
 //! The rig documents: what `POST /v1/rigs` takes, what a rig stores as its
-//! defaults (SPEC §6's experiment metadata without `initial_state`), and what
+//! defaults (docs/formats.md's experiment metadata without `initial_state`), and what
 //! the rig resources answer.
 
 use identify::controller::Experiment;
@@ -9,7 +9,7 @@ use utoipa::ToSchema;
 use super::experiment::{ControllerDto, ExperimentDto, QuantizationDto};
 use super::WireError;
 
-/// A rig and the settings it usually runs with: SPEC §6's experiment
+/// A rig and the settings it usually runs with: docs/formats.md's experiment
 /// metadata without `initial_state`. Trace uploads without an
 /// `Experiment-Metadata` header use these.
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]

@@ -1,4 +1,4 @@
-//! Static-friction estimate document (SPEC §6). The contract fields (`rows`,
+//! Static-friction estimate document (docs/formats.md). The contract fields (`rows`,
 //! per side `mean_n` .. `trend{slope_n_per_m, p_value, significant}`) keep
 //! their names; the extra fields explain how the numbers were made.
 //! Nothing is rounded: full `f64`.
@@ -7,7 +7,7 @@ use identify::static_friction::{LevelEstimate, StaticFrictionEstimate, Trend};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-/// SPEC §6 static-friction estimate.
+/// Static-friction estimate (docs/formats.md).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct StaticFrictionDto {
     pub rows: usize,

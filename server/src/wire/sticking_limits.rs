@@ -1,4 +1,4 @@
-//! Sticking limits CSV (SPEC §6): header `kp,x_low,x_high` (N/m, m, m), one
+//! Sticking limits CSV (docs/formats.md): header `kp,x_low,x_high` (N/m, m, m), one
 //! row per trial of the PD sticking-limit experiment, `x_low < 0 < x_high`.
 
 use identify::static_friction::StickingLimit;

@@ -1,4 +1,4 @@
-//! The shared reader of the numeric CSV tables of SPEC §6: a header naming
+//! The shared reader of the numeric CSV tables of docs/formats.md: a header naming
 //! exactly the expected columns (any order), then rows of finite numbers.
 
 use super::WireError;

@@ -1,4 +1,4 @@
-//! Trace CSV (SPEC §6): header `t,x,u` (s, m, N) in any order, time strictly
+//! Trace CSV (docs/formats.md): header `t,x,u` (s, m, N) in any order, time strictly
 //! increasing, any logging rate. Produces the columns; `identify`'s
 //! `Trace::new` validates the physics again.
 
