@@ -9,6 +9,10 @@ use super::WireError;
 /// The columns, in the order [`StickingLimit::new`] takes them.
 pub const COLUMNS: [&str; 3] = ["kp", "x_low", "x_high"];
 
+/// Columns a table may also have, not read: what a lab notes beside each
+/// trial (docs/formats.md lists them).
+pub const IGNORED_COLUMNS: [&str; 4] = ["trial", "date", "operator", "note"];
+
 /// Most rows accepted: one per gain setting; thousands are surely not a
 /// sticking-limit table.
 pub const MAX_ROWS: usize = 10_000;
@@ -17,16 +21,22 @@ pub const MAX_ROWS: usize = 10_000;
 /// the data row and the column, and say what was expected.
 pub fn parse_sticking_limits_csv(text: &str) -> Result<Vec<StickingLimit>, WireError> {
     let mut rows = Vec::new();
-    for_each_record(text, &COLUMNS, MAX_ROWS, |line, row, v| {
-        let limit = StickingLimit::new(row - 1, v[0], v[1], v[2]).map_err(|e| match e {
-            identify::Error::InvalidRow { field, message, .. } => {
-                WireError::csv_at(line, row, Some(field), message)
-            }
-            other => WireError::from(other),
-        })?;
-        rows.push(limit);
-        Ok(())
-    })?;
+    for_each_record(
+        text,
+        &COLUMNS,
+        &IGNORED_COLUMNS,
+        MAX_ROWS,
+        |line, row, v| {
+            let limit = StickingLimit::new(row - 1, v[0], v[1], v[2]).map_err(|e| match e {
+                identify::Error::InvalidRow { field, message, .. } => {
+                    WireError::csv_at(line, row, Some(field), message)
+                }
+                other => WireError::from(other),
+            })?;
+            rows.push(limit);
+            Ok(())
+        },
+    )?;
     Ok(rows)
 }
 
@@ -76,9 +86,14 @@ mod tests {
         let e = err("kp,x_low\n10,-0.1\n");
         assert_eq!(e.column(), Some("x_high"));
         assert!(e.to_string().contains("missing column x_high"), "{e}");
-        let e = err("kp,x_low,x_high,note\n10,-0.1,0.1,a\n");
-        assert_eq!(e.column(), Some("note"));
-        assert!(e.to_string().contains("unexpected column \"note\""), "{e}");
+        let e = err("kp,x_low,x_high,gain\n10,-0.1,0.1,a\n");
+        assert_eq!(e.column(), Some("gain"));
+        assert!(e.to_string().contains("unexpected column \"gain\""), "{e}");
+        // A lab's notes beside the trials are read past, in any case.
+        let rows =
+            parse_sticking_limits_csv("KP,x_low,X_High,Note\n10,-0.1,0.1,\"odd, retried\"\n")
+                .unwrap();
+        assert_eq!(rows.len(), 1);
         let e = err("kp,x_low,kp\n10,-0.1,0.1\n");
         assert!(e.to_string().contains("twice"), "{e}");
     }

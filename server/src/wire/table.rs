@@ -1,16 +1,21 @@
 //! The shared reader of the numeric CSV tables of docs/formats.md: a header naming
-//! exactly the expected columns (any order), then rows of finite numbers.
+//! the expected columns (any order, any case) and perhaps some of the
+//! format's ignored ones, then rows of finite numbers.
 
+use super::number::{parse_f64, parse_number};
+use super::table_hints::{field_count_hint, header_hint, number_hint};
 use super::WireError;
 
-/// Reads `text` as a CSV table with exactly the columns `expected` (in any
-/// order; names trimmed; a UTF-8 BOM tolerated) and calls `each(line, row,
-/// values)` for every data record, with `values` in the order of `expected`,
-/// `line` the 1-based line of the record and `row` its 1-based data row.
-/// At most `max_rows` data rows are read; at least one must be there.
+/// Reads `text` as a CSV table with the columns `expected` (in any order and
+/// case; names trimmed; a UTF-8 BOM tolerated), plus any of `ignored`, whose
+/// fields are not read, and calls `each(line, row, values)` for every data
+/// record, with `values` in the order of `expected`, `line` the 1-based line
+/// of the record and `row` its 1-based data row. At most `max_rows` data
+/// rows are read; at least one must be there.
 pub(crate) fn for_each_record(
     text: &str,
     expected: &[&str],
+    ignored: &[&str],
     max_rows: usize,
     mut each: impl FnMut(usize, usize, &[f64]) -> Result<(), WireError>,
 ) -> Result<usize, WireError> {
@@ -19,14 +24,24 @@ pub(crate) fn for_each_record(
     // else, or any problem at all, goes to the `csv` reader below, which
     // finds and names it. Rows reach `each` only once the whole file has
     // parsed, so the fallback never repeats a call.
-    if let Some(parsed) = parse_plain(text, expected, max_rows) {
+    if let Some(parsed) = parse_plain(text, expected, ignored, max_rows) {
         let width = expected.len();
         for (i, line) in parsed.lines.iter().enumerate() {
             each(*line, i + 1, &parsed.values[i * width..(i + 1) * width])?;
         }
         return Ok(parsed.lines.len());
     }
-    for_each_record_csv(text, expected, max_rows, each)
+    for_each_record_csv(text, expected, ignored, max_rows, each)
+}
+
+/// Whether `name` is one of the format's ignored columns.
+fn is_ignored(ignored: &[&str], name: &str) -> bool {
+    ignored.iter().any(|i| i.eq_ignore_ascii_case(name))
+}
+
+/// The position in `expected` of a header name, regardless of case.
+fn expected_position(expected: &[&str], name: &str) -> Option<usize> {
+    expected.iter().position(|e| e.eq_ignore_ascii_case(name))
 }
 
 /// What [`parse_plain`] read: the line of each data row, and the values
@@ -40,7 +55,7 @@ struct Plain {
 /// terminator, fields trimmed) would, when that is simple: `None` if the
 /// text has a quote or a lone `\r`, or if anything is wrong with it (a bad
 /// header, field count or number, no rows, too many rows).
-fn parse_plain(text: &str, expected: &[&str], max_rows: usize) -> Option<Plain> {
+fn parse_plain(text: &str, expected: &[&str], ignored: &[&str], max_rows: usize) -> Option<Plain> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let bytes = text.as_bytes();
     if bytes.contains(&b'"') {
@@ -48,9 +63,11 @@ fn parse_plain(text: &str, expected: &[&str], max_rows: usize) -> Option<Plain> 
     }
     let width = expected.len();
     let mut index: Vec<usize> = Vec::new();
+    // Per column of the file: whether it is an ignored one (not parsed).
+    let mut skip: Vec<bool> = Vec::new();
     let mut lines = Vec::new();
     let mut values = Vec::with_capacity(width * (bytes.len() / 16 + 1));
-    let mut row = vec![0.0; width];
+    let mut row = Vec::new();
     let mut header_seen = false;
     for (i, line) in text.split('\n').enumerate() {
         let line = line.strip_suffix('\r').unwrap_or(line);
@@ -63,18 +80,21 @@ fn parse_plain(text: &str, expected: &[&str], max_rows: usize) -> Option<Plain> 
         if !header_seen {
             header_seen = true;
             let names: Vec<&str> = line.split(',').map(str::trim).collect();
-            if names.len() != width {
-                return None;
-            }
             // Column of the file holding each value of a row (in `expected` order).
             index = vec![usize::MAX; width];
+            skip = vec![false; names.len()];
             for (pos, name) in names.iter().enumerate() {
-                let j = expected.iter().position(|e| e == name)?;
-                if index[j] != usize::MAX {
-                    return None;
+                match expected_position(expected, name) {
+                    Some(j) if index[j] != usize::MAX => return None,
+                    Some(j) => index[j] = pos,
+                    None if is_ignored(ignored, name) => skip[pos] = true,
+                    None => return None,
                 }
-                index[j] = pos;
             }
+            if index.contains(&usize::MAX) {
+                return None;
+            }
+            row = vec![0.0; names.len()];
             continue;
         }
         if lines.len() >= max_rows {
@@ -82,8 +102,12 @@ fn parse_plain(text: &str, expected: &[&str], max_rows: usize) -> Option<Plain> 
         }
         let mut fields = 0;
         for (pos, field) in line.split(',').enumerate() {
-            if pos >= width {
+            if pos >= skip.len() {
                 return None;
+            }
+            if skip[pos] {
+                fields += 1;
+                continue;
             }
             let field = field.trim();
             if field.is_empty() {
@@ -95,7 +119,7 @@ fn parse_plain(text: &str, expected: &[&str], max_rows: usize) -> Option<Plain> 
             }
             fields += 1;
         }
-        if fields != width {
+        if fields != skip.len() {
             return None;
         }
         values.extend(index.iter().map(|&pos| row[pos]));
@@ -111,6 +135,7 @@ fn parse_plain(text: &str, expected: &[&str], max_rows: usize) -> Option<Plain> 
 fn for_each_record_csv(
     text: &str,
     expected: &[&str],
+    ignored: &[&str],
     max_rows: usize,
     mut each: impl FnMut(usize, usize, &[f64]) -> Result<(), WireError>,
 ) -> Result<usize, WireError> {
@@ -143,10 +168,19 @@ fn for_each_record_csv(
         .map(|p| lines.line_at(p.byte()))
         .unwrap_or(1);
     let names: Vec<&str> = headers.iter().map(str::trim).collect();
+    if let Some(hint) = header_hint(&names, expected) {
+        let column = names.first().copied().filter(|n| !n.is_empty());
+        return Err(WireError::csv(Some(header_line), column, hint));
+    }
+    let also = if ignored.is_empty() {
+        String::new()
+    } else {
+        format!("; also accepted and ignored: {}", ignored.join(", "))
+    };
     // Column position in the file of each expected column.
     let mut index = vec![None; expected.len()];
     for (pos, &name) in names.iter().enumerate() {
-        match expected.iter().position(|e| *e == name) {
+        match expected_position(expected, name) {
             Some(j) if index[j].is_some() => {
                 return Err(WireError::csv(
                     Some(header_line),
@@ -155,6 +189,7 @@ fn for_each_record_csv(
                 ))
             }
             Some(j) => index[j] = Some(pos),
+            None if is_ignored(ignored, name) => {}
             None => {
                 let shown = if name.is_empty() {
                     "an empty name".to_owned()
@@ -164,7 +199,7 @@ fn for_each_record_csv(
                 return Err(WireError::csv(
                     Some(header_line),
                     Some(name),
-                    format!("unexpected column {shown} in the header: expected exactly the columns {want} (in any order)"),
+                    format!("unexpected column {shown} in the header: expected the columns {want} (in any order{also})"),
                 ));
             }
         }
@@ -174,7 +209,7 @@ fn for_each_record_csv(
             Some(header_line),
             Some(expected[j]),
             format!(
-                "missing column {} in the header {:?}: expected exactly the columns {want} (in any order)",
+                "missing column {} in the header {:?}: expected the columns {want} (in any order{also})",
                 expected[j],
                 names.join(",")
             ),
@@ -219,22 +254,28 @@ fn for_each_record_csv(
                 format!("too many data rows: at most {max_rows} are accepted"),
             ));
         }
-        if record.len() != expected.len() {
-            return Err(WireError::csv_at(
-                line,
-                rows,
-                None,
-                format!(
-                    "expected {} fields ({want}), got {}",
-                    expected.len(),
-                    record.len()
-                ),
-            ));
+        if record.len() != names.len() {
+            let fields: Vec<&str> = record.iter().collect();
+            let mut message = format!(
+                "expected {} fields ({}), got {}",
+                names.len(),
+                names.join(","),
+                record.len()
+            );
+            if let Some(hint) = field_count_hint(&fields, names.len()) {
+                message = format!("{message}: {hint}");
+            }
+            return Err(WireError::csv_at(line, rows, None, message));
         }
         for (j, &pos) in index.iter().enumerate() {
             let field = record[pos].trim();
-            values[j] = parse_number(field)
-                .map_err(|m| WireError::csv_at(line, rows, Some(expected[j]), m))?;
+            values[j] = parse_number(field).map_err(|m| {
+                let m = match number_hint(field) {
+                    Some(hint) => format!("{m}: {hint}"),
+                    None => m,
+                };
+                WireError::csv_at(line, rows, Some(expected[j]), m)
+            })?;
         }
         each(line, rows, &values)?;
     }
@@ -340,123 +381,6 @@ impl<'a> LineCounter<'a> {
     }
 }
 
-/// A finite number, or what was wrong with the field.
-fn parse_number(field: &str) -> Result<f64, String> {
-    if field.is_empty() {
-        return Err("expected a number, got an empty field".into());
-    }
-    match parse_f64(field) {
-        Ok(v) if v.is_finite() => Ok(v),
-        Ok(_) => Err(format!(
-            "expected a finite number, got {}",
-            super::shown(field)
-        )),
-        Err(_) => Err(format!("expected a number, got {}", super::shown(field))),
-    }
-}
-
-/// `str::parse::<f64>`, with a shortcut for the plain decimals loggers
-/// write (`-0.010535`, `12.5e-3`): the float parse was the largest single
-/// cost of an upload. When the digits fit in 2^53 and the decimal exponent
-/// is within ±22, both the digits and the power of ten are exact `f64`s,
-/// so one multiplication or division rounds once and gives the correctly
-/// rounded value (Clinger's fast path), the same as the standard parser.
-/// Anything else, valid or not, goes to the standard parser.
-fn parse_f64(field: &str) -> Result<f64, std::num::ParseFloatError> {
-    match parse_decimal_fast(field.as_bytes()) {
-        Some(v) => Ok(v),
-        None => field.parse::<f64>(),
-    }
-}
-
-fn parse_decimal_fast(b: &[u8]) -> Option<f64> {
-    const POW10: [f64; 23] = [
-        1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16,
-        1e17, 1e18, 1e19, 1e20, 1e21, 1e22,
-    ];
-    let mut i = 0;
-    let negative = match b.first() {
-        Some(b'-') => {
-            i = 1;
-            true
-        }
-        Some(b'+') => {
-            i = 1;
-            false
-        }
-        _ => false,
-    };
-    let mut mantissa: u64 = 0;
-    let mut digits = 0usize;
-    let mut fraction_digits = 0i32;
-    let mut seen_point = false;
-    while i < b.len() {
-        match b[i] {
-            c @ b'0'..=b'9' => {
-                if mantissa >= 100_000_000_000_000_000 {
-                    return None; // past 18 digits: leave it to the full parser
-                }
-                mantissa = mantissa * 10 + u64::from(c - b'0');
-                digits += 1;
-                if seen_point {
-                    fraction_digits += 1;
-                }
-            }
-            b'.' if !seen_point => seen_point = true,
-            _ => break,
-        }
-        i += 1;
-    }
-    if digits == 0 {
-        return None;
-    }
-    let mut exponent = 0i32;
-    if i < b.len() {
-        if !matches!(b[i], b'e' | b'E') {
-            return None;
-        }
-        i += 1;
-        let exp_negative = match b.get(i) {
-            Some(b'-') => {
-                i += 1;
-                true
-            }
-            Some(b'+') => {
-                i += 1;
-                false
-            }
-            _ => false,
-        };
-        let start = i;
-        while i < b.len() && b[i].is_ascii_digit() {
-            if i - start >= 4 {
-                return None;
-            }
-            exponent = exponent * 10 + i32::from(b[i] - b'0');
-            i += 1;
-        }
-        if i == start || i != b.len() {
-            return None;
-        }
-        if exp_negative {
-            exponent = -exponent;
-        }
-    }
-    if mantissa > 1 << 53 {
-        return None;
-    }
-    let e = exponent - fraction_digits;
-    let m = mantissa as f64;
-    let v = if (0..=22).contains(&e) {
-        m * POW10[e as usize]
-    } else if (-22..0).contains(&e) {
-        m / POW10[(-e) as usize]
-    } else {
-        return None;
-    };
-    Some(if negative { -v } else { v })
-}
-
 fn csv_error(e: &csv::Error, what: &str) -> WireError {
     let line = e.position().map(|p| p.line() as usize);
     let detail = match e.kind() {
@@ -472,115 +396,30 @@ mod tests {
 
     fn rows(
         text: &str,
-        f: impl Fn(&str, &[&str], usize, &mut Vec<(usize, usize, Vec<f64>)>) -> Result<usize, WireError>,
+        f: impl Fn(
+            &str,
+            &[&str],
+            &[&str],
+            usize,
+            &mut Vec<(usize, usize, Vec<f64>)>,
+        ) -> Result<usize, WireError>,
     ) -> Result<Vec<(usize, usize, Vec<f64>)>, String> {
         let mut out = Vec::new();
-        f(text, &["t", "x", "u"], 5, &mut out).map_err(|e| e.to_string())?;
+        f(text, &["t", "x", "u"], &["v"], 5, &mut out).map_err(|e| e.to_string())?;
         Ok(out)
     }
 
     #[test]
-    fn float_shortcut_agrees_with_the_standard_parser() {
-        let check = |t: &str| {
-            let want = t.parse::<f64>();
-            let got = parse_f64(t);
-            match (&want, &got) {
-                (Ok(a), Ok(b)) => assert_eq!(a.to_bits(), b.to_bits(), "{t:?}"),
-                (Err(_), Err(_)) => {}
-                _ => panic!("{t:?}: std {want:?}, shortcut {got:?}"),
-            }
-        };
-        for t in [
-            "0",
-            "-0",
-            "+0",
-            "-0.0",
-            "0.0000",
-            "-0.010535",
-            "0.5365",
-            "1.",
-            ".5",
-            "-.5",
-            "1e5",
-            "1E+5",
-            "1e-5",
-            "2.5e-3",
-            "-6.0",
-            "123456789012345678",
-            "1234567890123456789",
-            "9007199254740993",
-            "9007199254740992",
-            "0.1",
-            "0.3",
-            "1e22",
-            "1e23",
-            "1e-22",
-            "1e-23",
-            "4.9e-324",
-            "1.7976931348623157e308",
-            "1e400",
-            "1e-400",
-            "00001.2500",
-            "",
-            "-",
-            "+",
-            ".",
-            "e5",
-            "1e",
-            "1e+",
-            "1.2.3",
-            "1,2",
-            " 1",
-            "1 ",
-            "--1",
-            "0x10",
-            "inf",
-            "-inf",
-            "NaN",
-            "infinity",
-            "1_0",
-            "1e12345",
-            "0e99999",
-            "١",
-        ] {
-            check(t);
-        }
-        use rand::{Rng, SeedableRng};
-        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
-        for _ in 0..200_000 {
-            let digits = rng.gen_range(1..=19);
-            let m: String = (0..digits)
-                .map(|_| char::from(b'0' + rng.gen_range(0..10u8)))
-                .collect();
-            let point = rng.gen_range(0..=digits);
-            let mut t = String::new();
-            if rng.gen_bool(0.5) {
-                t.push('-');
-            }
-            t.push_str(&m[..point]);
-            t.push('.');
-            t.push_str(&m[point..]);
-            if rng.gen_bool(0.3) {
-                t.push_str(&format!("e{}", rng.gen_range(-30..30)));
-            }
-            check(&t);
-            check(&format!(
-                "{}",
-                rng.gen::<f64>() * 10f64.powi(rng.gen_range(-8..8))
-            ));
-        }
-    }
-
-    #[test]
     fn plain_path_reads_exactly_what_the_csv_reader_reads() {
-        let fast = |t: &str, e: &[&str], m: usize, out: &mut Vec<(usize, usize, Vec<f64>)>| {
-            for_each_record(t, e, m, |l, r, v| {
+        type Rows = Vec<(usize, usize, Vec<f64>)>;
+        let fast = |t: &str, e: &[&str], i: &[&str], m: usize, out: &mut Rows| {
+            for_each_record(t, e, i, m, |l, r, v| {
                 out.push((l, r, v.to_vec()));
                 Ok(())
             })
         };
-        let slow = |t: &str, e: &[&str], m: usize, out: &mut Vec<(usize, usize, Vec<f64>)>| {
-            for_each_record_csv(t, e, m, |l, r, v| {
+        let slow = |t: &str, e: &[&str], i: &[&str], m: usize, out: &mut Rows| {
+            for_each_record_csv(t, e, i, m, |l, r, v| {
                 out.push((l, r, v.to_vec()));
                 Ok(())
             })
@@ -590,8 +429,13 @@ mod tests {
             "\u{feff}t,x,u\r\n0,1,2\r\n\r\n1,2,3",
             "\n\n u , t ,x\n\n 1 , 2 ,3 \n\t4,5,6\t\n",
             "x,u,t\n1,2,3\n4,5,6\n7,8,9\n10,11,12\n13,14,15\n",
+            "T,X,U\n0,1,2\n",
+            "t,v,x,u\n0,anything,1,2\n1,,2,3\n",
         ] {
-            assert!(parse_plain(text, &["t", "x", "u"], 5).is_some(), "{text:?}");
+            assert!(
+                parse_plain(text, &["t", "x", "u"], &["v"], 5).is_some(),
+                "{text:?}"
+            );
             assert_eq!(rows(text, fast), rows(text, slow), "{text:?}");
         }
         // Everything else takes the csv reader, errors included.
@@ -610,8 +454,15 @@ mod tests {
             "t,x,u\n   \n",
             "x,u,t\n1,2,3\n4,5,6\n7,8,9\n10,11,12\n13,14,15\n16,17,18\n",
             "",
+            "t;x;u\n0;1;2\n",
+            "# log\nt,x,u\n0,1,2\n",
+            "t,x,u\n0,125,1,2\n",
+            "t,x,u,w\n0,1,2,3\n",
         ] {
-            assert!(parse_plain(text, &["t", "x", "u"], 5).is_none(), "{text:?}");
+            assert!(
+                parse_plain(text, &["t", "x", "u"], &["v"], 5).is_none(),
+                "{text:?}"
+            );
             assert_eq!(rows(text, fast), rows(text, slow), "{text:?}");
         }
     }
