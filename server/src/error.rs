@@ -176,6 +176,19 @@ impl ApiError {
         e.errors = errors;
         e
     }
+    /// A JSON request body that does not fit its document (a field missing,
+    /// unknown, of the wrong type or out of range): `errors` name the field
+    /// by its path, as they name a CSV's line and column.
+    pub fn invalid_document(detail: impl Into<String>, errors: Vec<FieldError>) -> Self {
+        let mut e = Self::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid-document",
+            "Invalid document",
+            detail,
+        );
+        e.errors = errors;
+        e
+    }
     pub fn unsupported_media_type(detail: impl Into<String>) -> Self {
         Self::new(
             StatusCode::UNSUPPORTED_MEDIA_TYPE,
@@ -343,7 +356,26 @@ impl From<JsonRejection> for ApiError {
                 "Malformed JSON",
                 e.body_text(),
             ),
-            JsonRejection::JsonDataError(e) => ApiError::validation(e.body_text()),
+            JsonRejection::JsonDataError(e) => {
+                // The same shape as `http::json_body`'s: the field in `errors`,
+                // without axum's preamble.
+                let text = e.body_text();
+                let text = text
+                    .strip_prefix("Failed to deserialize the JSON body into the target type: ")
+                    .unwrap_or(&text);
+                let (column, message) = match text.split_once(": ") {
+                    Some((path, m)) if !path.contains(' ') => (Some(path.to_string()), m),
+                    _ => (None, text),
+                };
+                ApiError::invalid_document(
+                    text.to_string(),
+                    vec![FieldError {
+                        line: None,
+                        column,
+                        message: message.to_string(),
+                    }],
+                )
+            }
             JsonRejection::BytesRejection(b) => b.into(),
             other => ApiError::new(
                 other.status(),

@@ -57,6 +57,8 @@ where
 
 /// Reads a JSON body as `T`; see [`ApiJson`].
 pub fn json_body<T: serde::de::DeserializeOwned>(body: &[u8]) -> Result<T, ApiError> {
+    // A byte-order mark is accepted, as in CSV bodies (RFC 8259 §8.1).
+    let body = body.strip_prefix("\u{feff}".as_bytes()).unwrap_or(body);
     let mut de = serde_json::Deserializer::from_slice(body);
     let (path, inner) = match serde_path_to_error::deserialize::<_, T>(&mut de) {
         Ok(v) => match de.end() {
@@ -83,7 +85,7 @@ pub fn json_body<T: serde::de::DeserializeOwned>(body: &[u8]) -> Result<T, ApiEr
         Some(c) => format!("field {c}: {message}"),
         None => message.clone(),
     };
-    Err(ApiError::invalid_upload(
+    Err(ApiError::invalid_document(
         detail,
         vec![FieldError {
             line: None,

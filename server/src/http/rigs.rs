@@ -61,7 +61,7 @@ pub async fn create_rig(
         &[&raw],
         || async move {
             if body.name.trim().is_empty() || body.name.chars().count() > 200 {
-                return Err(ApiError::invalid_upload(
+                return Err(ApiError::invalid_document(
                     "name must be 1-200 characters",
                     vec![crate::error::FieldError {
                         line: None,
@@ -70,8 +70,9 @@ pub async fn create_rig(
                     }],
                 ));
             }
-            let defaults = RigDefaults::validate(&body)
-                .map_err(|e| ApiError::invalid_upload(e.to_string(), vec![wire_field_error(&e)]))?;
+            let defaults = RigDefaults::validate(&body).map_err(|e| {
+                ApiError::invalid_document(e.to_string(), vec![wire_field_error(&e)])
+            })?;
             let rig = KnownRig {
                 id: new_id(),
                 lab_id: lab,

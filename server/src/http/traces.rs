@@ -354,7 +354,7 @@ pub async fn evaluate(
     let d = lab_trace(&state, &auth.lab_id, &rig_id, &trace_id).await?;
     let super::ApiJson(dto) = body?;
     let model = FrictionModel::try_from(&dto)
-        .map_err(|e| ApiError::invalid_upload(e.to_string(), vec![wire_field_error(&e)]))?;
+        .map_err(|e| ApiError::invalid_document(e.to_string(), vec![wire_field_error(&e)]))?;
     if d.derived.is_none() {
         return Err(super::rejected(d.error.as_deref()));
     }

@@ -137,6 +137,9 @@ fn field_error(field: &str, message: impl Into<String>) -> WireError {
 /// Deserializes `text` as `T`, reporting the JSON path of the failing field
 /// and the line of the problem.
 pub(crate) fn from_json<T: for<'de> Deserialize<'de>>(text: &str) -> Result<T, WireError> {
+    // Editors on Windows save JSON with a byte-order mark; RFC 8259 lets a
+    // reader ignore it, and the CSV reader already does.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut de = serde_json::Deserializer::from_str(text);
     let value: T = serde_path_to_error::deserialize(&mut de).map_err(|e| {
         let path = e.path().to_string();
