@@ -4,6 +4,7 @@
 //! writes to any `Write` (so it is testable in-process); [`Command`] collects
 //! them for the binary, which flattens it into its own subcommands.
 
+mod decimal;
 pub mod offline;
 pub mod static_friction;
 
@@ -45,14 +46,30 @@ pub fn run(cmd: Command) -> ExitCode {
         Command::LimitCycle(args) => offline::run_limit_cycle(args, &mut out),
         Command::Evaluate(args) => offline::run_evaluate(args, &mut out),
     };
-    let _ = out.flush();
-    match result {
+    let flushed = out.flush();
+    match result.and_then(|()| flushed.map_err(anyhow::Error::from)) {
         Ok(()) => ExitCode::SUCCESS,
+        // `stickslip simulate | head`: the reader has all it wanted.
+        Err(e) if is_broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
         }
     }
+}
+
+/// Whether an error is a write to a pipe whose reader has gone.
+fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+            || c.downcast_ref::<csv::Error>().is_some_and(|c| {
+                matches!(c.kind(), csv::ErrorKind::Io(io) if io.kind() == std::io::ErrorKind::BrokenPipe)
+            })
+            || c.downcast_ref::<serde_json::Error>()
+                .and_then(|j| j.io_error_kind())
+                == Some(std::io::ErrorKind::BrokenPipe)
+    })
 }
 
 /// Reads a UTF-8 text file; the error names the file and says what failed.
