@@ -580,6 +580,7 @@ mod tests {
             max_evaluations: 100,
             time_budget_ms: budget_ms,
             created_at_ms: now_ms(),
+            request_warnings: None,
         };
         s.insert_fit(&fit).await.unwrap();
         (lab, fit.id)

@@ -15,6 +15,7 @@ pub mod serve;
 pub mod state;
 pub mod store;
 pub mod telemetry;
+pub mod warnings;
 pub mod wire;
 
 use std::io::Write;

@@ -79,6 +79,8 @@ pub struct Identification {
     pub compensation: Compensation,
     pub verification: Verification,
     pub sticking: Option<StaticFrictionEstimate>,
+    /// Why the result may not be trusted (empty when nothing looks wrong).
+    pub warnings: Vec<wire::warning::WarningDto>,
 }
 
 impl Identification {
@@ -90,6 +92,7 @@ impl Identification {
             &self.verification,
             self.sticking.as_ref().map(Into::into),
             seed,
+            self.warnings.clone(),
         )
     }
 }
@@ -159,11 +162,13 @@ pub fn identify_rig(
     }
     let verification =
         compensation::verify(&models, exp, &compensation, &VerificationOptions::default())?;
+    let warnings = crate::warnings::fit_warnings(trace, exp, &report, &verification);
     Ok(Identification {
         report,
         compensation,
         verification,
         sticking,
+        warnings,
     })
 }
 
@@ -191,12 +196,25 @@ pub fn run_fit(
     };
     let family =
         FamilyChoice::parse(&inputs.family).map_err(|e| FitFailure::Invalid(e.to_string()))?;
+    // The search reports each family's own best, and the families' reports
+    // interleave; a best cost that rose when the phase changed would read as
+    // the fit getting worse. Per phase, the best only falls.
+    let best_by_phase = std::sync::Mutex::new(std::collections::BTreeMap::<String, f64>::new());
     let cb = |p: &FitProgress| {
+        let phase = format!("fitting {}", p.family.name());
+        let best_cost = {
+            let mut best = best_by_phase.lock().unwrap_or_else(|e| e.into_inner());
+            let b = best.entry(phase.clone()).or_insert(f64::INFINITY);
+            if p.best_cost < *b {
+                *b = p.best_cost;
+            }
+            *b
+        };
         progress(FitProgressUpdate {
             iterations: p.iterations,
             evaluations: p.evaluations,
-            best_cost: p.best_cost,
-            phase: format!("fitting {}", p.family.name()),
+            best_cost,
+            phase,
         })
     };
     let control = FitControl {

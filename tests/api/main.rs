@@ -8,6 +8,7 @@ mod support;
 mod auth;
 mod errors;
 mod evaluate;
+mod first_hour;
 mod hardening;
 mod idempotency;
 mod jobs;

@@ -1,6 +1,7 @@
 //! Tests of the `stickslip` binary's offline subcommands: they run the real
 //! binary, as a lab's script would.
 
+mod first_hour;
 mod general;
 mod static_friction;
 

@@ -58,6 +58,7 @@ async fn fit(
         max_evaluations: 100,
         time_budget_ms: 1000,
         created_at_ms,
+        request_warnings: None,
     };
     s.insert_fit(&f).await.unwrap();
     f.id

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 
 use anyhow::{anyhow, Context};
-use identify::controller::Experiment;
+use identify::controller::{Experiment, Implementation};
 use identify::fit::{FamilyChoice, FitControl, FitProgress};
 use identify::limit_cycle::{predict, MapOptions};
 use identify::simulate::{simulate, Record, SimOptions};
@@ -14,6 +14,7 @@ use identify::static_friction::{estimate, EstimateOptions};
 use identify::trace::{analyze, AnalysisOptions};
 use serde_json::json;
 
+use super::decimal::{clean, on_grid};
 use crate::pipeline::{identify_rig, parse_trace};
 use crate::wire::analysis::TraceAnalysisDto;
 use crate::wire::{self, WireError};
@@ -51,6 +52,9 @@ pub fn run_analyze(args: &AnalyzeArgs, out: &mut dyn Write) -> anyhow::Result<()
         &trace,
         &AnalysisOptions::for_quantum(exp.quantization.position_m),
     );
+    for w in crate::warnings::input_warnings(&trace, &exp, a.period_s) {
+        eprintln!("warning: {w}");
+    }
     if args.json {
         serde_json::to_writer_pretty(&mut *out, &TraceAnalysisDto::from(&a))?;
         writeln!(out)?;
@@ -163,8 +167,27 @@ pub fn run_fit(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<()> {
     if args.json {
         serde_json::to_writer_pretty(&mut *out, &id.document(args.seed))?;
         writeln!(out)?;
-        return Ok(());
+    } else {
+        write_fit_summary(&id, out)?;
     }
+    // On stderr, after the result: a script reading stdout still gets one
+    // document, and a person sees them last.
+    for w in &id.warnings {
+        eprintln!("warning: {w}");
+    }
+    if args.strict && !id.warnings.is_empty() {
+        return Err(anyhow!(
+            "{} warning(s) and --strict: the fit is not to be trusted as it is",
+            id.warnings.len()
+        ));
+    }
+    Ok(())
+}
+
+fn write_fit_summary(
+    id: &crate::pipeline::Identification,
+    out: &mut dyn Write,
+) -> anyhow::Result<()> {
     let r = &id.report;
     let m = &r.model;
     writeln!(
@@ -270,27 +293,40 @@ pub fn run_simulate(args: &SimulateArgs, out: &mut dyn Write) -> anyhow::Result<
     let model = wire::parse_model_json(&model_text)
         .map_err(|e| anyhow!("{}: {e}", args.model.display()))?;
     let exp = load_experiment(&args.meta)?;
-    let record = match (args.every, exp.controller.implementation) {
-        (Some(dt), _) => Record::Every(dt),
-        (None, identify::controller::Implementation::Continuous { .. }) => Record::Every(1e-3),
-        (None, _) => Record::EveryPeriod,
+    // Without a start the simulator would begin at rest at x = 0, a state
+    // no PID trace is in: a CSV of zeros that looks like an answer.
+    if exp.initial_state.is_none() {
+        return Err(anyhow!(
+            "{}: no `initial_state`: a simulation starts from a known state; add \
+             `\"initial_state\": {{\"x_m\": 0.3, \"v_mps\": 0.0}}` (m, m/s; docs/formats.md). \
+             To lay a fitted model over its trace, use `stickslip evaluate --overlay FILE`",
+            args.meta.display()
+        ));
+    }
+    let (record, t_quantum) = match (args.every, exp.controller.implementation) {
+        (every, Implementation::Continuous { step_s }) => {
+            (Record::Every(every.unwrap_or(1e-3)), step_s)
+        }
+        (Some(dt), _) => (Record::Every(dt), exp.controller.implementation.period_s()),
+        (None, _) => (
+            Record::EveryPeriod,
+            exp.controller.implementation.period_s(),
+        ),
     };
     let opts =
         SimOptions::new(args.duration, record).map_err(|e| anyhow!("--duration/--every: {e}"))?;
     let tr = simulate(&model, &exp, &opts);
+    let f_quantum = exp.quantization.force_n;
     let mut w = csv::Writer::from_writer(out);
     w.write_record(["t", "x", "v", "u", "friction"])?;
     for i in 0..tr.len() {
-        w.write_record(
-            [
-                tr.t_s[i],
-                tr.x_m[i],
-                tr.v_mps[i],
-                tr.u_n[i],
-                tr.friction_n[i],
-            ]
-            .map(|v| format!("{v}")),
-        )?;
+        w.write_record([
+            on_grid(tr.t_s[i], t_quantum),
+            clean(tr.x_m[i]),
+            clean(tr.v_mps[i]),
+            on_grid(tr.u_n[i], f_quantum),
+            on_grid(tr.friction_n[i], f_quantum),
+        ])?;
     }
     w.flush().context("writing the CSV")?;
     Ok(())

@@ -19,7 +19,9 @@ use crate::auth::AuthLab;
 use crate::error::{ApiError, Problem};
 use crate::state::AppState;
 use crate::store::{new_id, now_ms, CancelOutcome, Fit, FitStatus, NewFit};
+use crate::wire::analysis::{MotionDto, TraceAnalysisDto};
 use crate::wire::fit::{FamilyChoiceDto, FitResultDto};
+use crate::wire::warning::{WarningCode, WarningDto};
 
 pub fn router() -> Router<AppState> {
     Router::new()
@@ -36,12 +38,13 @@ pub const DEFAULT_SEED: u64 = 0;
 #[derive(Debug, Clone, Default, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FitOptions {
-    /// Most cost evaluations (simulations), at least 1. Capped at the server's budget.
+    /// Most cost evaluations (simulations), at least 1. Capped at the server's budget (the
+    /// fit's `warnings` then say so, code `evaluation_budget_capped`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(minimum = 1)]
     pub max_evaluations: Option<u64>,
-    /// Wall-clock budget in seconds, over 0. Capped at the server's budget; a fit
-    /// that runs out fails with "time budget exceeded".
+    /// Wall-clock budget in seconds, over 0. Capped at the server's budget (the
+    /// fit's `warnings` then say so, code `time_budget_capped`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(exclusive_minimum = 0.0)]
     pub time_budget_s: Option<f64>,
@@ -56,7 +59,9 @@ pub struct FitCreate {
     /// from the PD data instead of fitted.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sticking_limits_id: Option<String>,
-    /// `auto` (fit every family, pick by an information criterion), `coulomb`, `stiction`, `exponential` or `general`.
+    /// `auto` (fit every family, pick by an information criterion; the default, as on the
+    /// CLI), `coulomb`, `stiction`, `exponential` or `general`.
+    #[serde(default)]
     #[schema(example = "auto")]
     pub family: FamilyChoiceDto,
     /// Seed of the multi-start search (default 0). Same inputs and seed, same fit.
@@ -68,19 +73,31 @@ pub struct FitCreate {
 
 #[derive(Debug, Clone, Serialize, ToSchema)]
 pub struct FitProgressView {
+    /// Search iterations so far, over every family.
     pub iterations: i64,
+    /// Cost evaluations (simulations) so far, over every family.
     pub evaluations: i64,
-    /// Best cost so far (null before the first evaluation).
+    /// `evaluations` out of this budget (the fit's `options.max_evaluations`).
+    pub max_evaluations: i64,
+    /// Best cost of the current phase so far (null before its first
+    /// evaluation); it only falls within a phase, and starts again with the next.
     pub best_cost: Option<f64>,
     /// Seconds since the current attempt started (to its end when finished).
     pub elapsed_s: f64,
+    /// `elapsed_s` out of this budget (the fit's `options.time_budget_s`).
+    pub time_budget_s: f64,
     /// What the search is doing (pipeline-defined, e.g. the family being fitted).
     pub phase: Option<String>,
+    /// While queued: how many fits are claimed before this one (0 = next).
+    /// Null once it runs.
+    pub queue_position: Option<i64>,
 }
 
 #[derive(Debug, Clone, Serialize, ToSchema)]
 pub struct EffectiveOptions {
+    /// The evaluation budget the fit runs with, after the server's cap.
     pub max_evaluations: i64,
+    /// The time budget the fit runs with (s), after the server's cap.
     pub time_budget_s: f64,
 }
 
@@ -109,9 +126,20 @@ pub struct FitView {
     pub model_id: Option<String>,
     /// The whole fit result once succeeded.
     pub result: Option<FitResultDto>,
+    /// What in the request was not granted as asked (a budget above the
+    /// server's cap), then, once succeeded, the result's own warnings.
+    pub warnings: Vec<WarningDto>,
 }
 
 pub fn fit_view(f: &Fit, result: Option<FitResultDto>) -> FitView {
+    let mut warnings: Vec<WarningDto> = f
+        .request_warnings
+        .as_deref()
+        .and_then(|w| serde_json::from_str(w).ok())
+        .unwrap_or_default();
+    if let Some(r) = &result {
+        warnings.extend(r.warnings.iter().cloned());
+    }
     let status = f.status();
     let elapsed_ms = match (f.started_at_ms, f.finished_at_ms) {
         (Some(s), Some(e)) => e - s,
@@ -133,9 +161,12 @@ pub fn fit_view(f: &Fit, result: Option<FitResultDto>) -> FitView {
         progress: FitProgressView {
             iterations: f.iterations,
             evaluations: f.evaluations,
+            max_evaluations: f.max_evaluations,
             best_cost: f.best_cost,
             elapsed_s: elapsed_ms.max(0) as f64 / 1000.0,
+            time_budget_s: f.time_budget_ms as f64 / 1000.0,
             phase: f.phase.clone(),
+            queue_position: None,
         },
         attempts: f.attempts,
         cancel_requested: f.cancel_requested,
@@ -145,7 +176,17 @@ pub fn fit_view(f: &Fit, result: Option<FitResultDto>) -> FitView {
         failure_reason: f.failure.clone(),
         model_id: f.model_id.clone(),
         result,
+        warnings,
     }
+}
+
+/// The view of a fit, with its place in the queue while queued.
+async fn queued_view(state: &AppState, f: &Fit, result: Option<FitResultDto>) -> FitView {
+    let mut v = fit_view(f, result);
+    if f.status() == FitStatus::Queued {
+        v.progress.queue_position = state.store.fits_ahead(f.created_at_ms, &f.id).await.ok();
+    }
+    v
 }
 
 async fn load_fit(state: &AppState, lab: &str, id: &str) -> Result<Fit, ApiError> {
@@ -164,12 +205,12 @@ async fn view_with_result(state: &AppState, f: &Fit) -> Result<FitView, ApiError
         },
         None => None,
     };
-    Ok(fit_view(f, result))
+    Ok(queued_view(state, f, result).await)
 }
 
 fn field(column: &str, message: impl Into<String>) -> ApiError {
     let message = message.into();
-    ApiError::invalid_upload(
+    ApiError::invalid_document(
         format!("{column}: {message}"),
         vec![crate::error::FieldError {
             line: None,
@@ -190,7 +231,7 @@ fn field(column: &str, message: impl Into<String>) -> ApiError {
         (status = 404, description = "No such trace or sticking limits in this lab", body = Problem, content_type = "application/problem+json"),
         (status = 409, description = "A request with this `Idempotency-Key` is still in progress", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Not application/json", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "Unknown family, a rejected upload, datasets of different rigs, bad options", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Unknown family, a rejected upload, a trace with nothing to fit (settled), datasets of different rigs, bad options", body = Problem, content_type = "application/problem+json"),
     ),
     security(("bearer" = []))
 )]
@@ -217,10 +258,18 @@ pub async fn create_fit(
                 .filter(|d| d.kind == "trace")
                 .ok_or_else(|| ApiError::not_found("trace"))?;
             let trace = super::with_result(&st, trace).await?;
-            if trace.derived.is_none() {
+            let Some(derived) = trace.derived.as_deref() else {
                 return Err(field(
                     "trace_id",
                     "that upload was rejected (invalid trace or metadata); upload a valid one",
+                ));
+            };
+            let analysis: TraceAnalysisDto = super::from_json_text("analysis", derived)?;
+            if analysis.motion == MotionDto::Settled {
+                return Err(field(
+                    "trace_id",
+                    "the trace's analysis says the motion is settled: it has no slips between \
+                     sticks, so there is nothing to fit; upload a trace of the limit cycle",
                 ));
             }
             if let Some(sl) = &req.sticking_limits_id {
@@ -246,9 +295,20 @@ pub async fn create_fit(
             }
             let opts = req.options.clone().unwrap_or_default();
             let cfg = &st.config;
+            let mut warnings = Vec::new();
             let max_evaluations = match opts.max_evaluations {
                 Some(0) => return Err(field("options.max_evaluations", "must be at least 1")),
-                Some(n) => n.min(cfg.fit_max_evaluations),
+                Some(n) if n > cfg.fit_max_evaluations => {
+                    warnings.push(WarningDto::new(
+                        WarningCode::EvaluationBudgetCapped,
+                        format!(
+                            "options.max_evaluations {n} is above this server's cap of {}: the fit runs with {}",
+                            cfg.fit_max_evaluations, cfg.fit_max_evaluations
+                        ),
+                    ));
+                    cfg.fit_max_evaluations
+                }
+                Some(n) => n,
                 None => cfg.fit_max_evaluations,
             };
             let budget_s = cfg.fit_time_budget().as_secs_f64();
@@ -259,7 +319,16 @@ pub async fn create_fit(
                         "must be a positive number of seconds",
                     ))
                 }
-                Some(t) => t.min(budget_s),
+                Some(t) if t > budget_s => {
+                    warnings.push(WarningDto::new(
+                        WarningCode::TimeBudgetCapped,
+                        format!(
+                            "options.time_budget_s {t} s is above this server's cap of {budget_s} s: the fit runs with {budget_s} s"
+                        ),
+                    ));
+                    budget_s
+                }
+                Some(t) => t,
                 None => budget_s,
             };
             let fit = NewFit {
@@ -273,13 +342,16 @@ pub async fn create_fit(
                 max_evaluations: max_evaluations.min(i64::MAX as u64) as i64,
                 time_budget_ms: ((time_budget_s * 1000.0).ceil() as i64).max(1),
                 created_at_ms: now_ms(),
+                request_warnings: (!warnings.is_empty())
+                    .then(|| serde_json::to_string(&warnings).unwrap_or_default()),
             };
             st.store.insert_fit(&fit).await?;
             st.wake.notify_one();
             let stored = load_fit(&st, &lab, &fit.id).await?;
             Ok(Stored {
                 status: StatusCode::ACCEPTED,
-                body: serde_json::to_value(fit_view(&stored, None)).unwrap_or_default(),
+                body: serde_json::to_value(queued_view(&st, &stored, None).await)
+                    .unwrap_or_default(),
                 location: Some(format!("/v1/fits/{}", fit.id)),
             })
         },
@@ -451,7 +523,7 @@ pub async fn fit_events(
                         .await
                         .unwrap_or_else(|_| fit_view(&fit, None))
                 } else {
-                    fit_view(&fit, None)
+                    queued_view(&s.state, &fit, None).await
                 };
                 s.seq += 1;
                 s.queue.push_back(

@@ -161,6 +161,8 @@ pub struct NewFit {
     pub max_evaluations: i64,
     pub time_budget_ms: i64,
     pub created_at_ms: i64,
+    /// JSON array of the request's warnings (a budget above the cap), if any.
+    pub request_warnings: Option<String>,
 }
 
 #[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
@@ -188,6 +190,7 @@ pub struct Fit {
     pub finished_at_ms: Option<i64>,
     pub failure: Option<String>,
     pub model_id: Option<String>,
+    pub request_warnings: Option<String>,
 }
 
 impl Fit {
@@ -346,6 +349,8 @@ pub trait Store: Send + Sync + 'static {
     async fn request_cancel(&self, lab_id: &str, id: &str) -> StoreResult<CancelOutcome>;
     /// (queued, running) across all labs, for metrics.
     async fn fit_counts(&self) -> StoreResult<(i64, i64)>;
+    /// How many queued fits (of any lab) are claimed before this one.
+    async fn fits_ahead(&self, created_at_ms: i64, id: &str) -> StoreResult<i64>;
 
     async fn get_model(&self, lab_id: &str, id: &str) -> StoreResult<Option<Model>>;
     /// A rig's models, oldest first.

@@ -174,7 +174,8 @@ macro_rules! impl_store {
             async fn insert_fit(&self, f: &$crate::store::NewFit) -> $crate::store::StoreResult<()> {
                 sqlx::query(
                     "INSERT INTO fits (id, lab_id, rig_id, trace_id, sticking_limits_id, family, seed, max_evaluations, \
-                     time_budget_ms, status, created_at_ms) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, 'queued', $10)",
+                     time_budget_ms, status, created_at_ms, request_warnings) \
+                     VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, 'queued', $10, $11)",
                 )
                 .bind(&f.id)
                 .bind(&f.lab_id)
@@ -186,6 +187,7 @@ macro_rules! impl_store {
                 .bind(f.max_evaluations)
                 .bind(f.time_budget_ms)
                 .bind(f.created_at_ms)
+                .bind(&f.request_warnings)
                 .execute(&self.write)
                 .await?;
                 Ok(())
@@ -364,6 +366,19 @@ macro_rules! impl_store {
                     .fetch_one(&self.read)
                     .await?;
                 Ok((q, r))
+            }
+
+            async fn fits_ahead(&self, created_at_ms: i64, id: &str) -> $crate::store::StoreResult<i64> {
+                // The claim's own order: created_at_ms, then id.
+                let (n,): (i64,) = sqlx::query_as(
+                    "SELECT COUNT(*) FROM fits WHERE status = 'queued' \
+                     AND (created_at_ms < $1 OR (created_at_ms = $1 AND id < $2))",
+                )
+                .bind(created_at_ms)
+                .bind(id)
+                .fetch_one(&self.read)
+                .await?;
+                Ok(n)
             }
 
             async fn get_model(&self, lab_id: &str, id: &str) -> $crate::store::StoreResult<Option<$crate::store::Model>> {

@@ -13,6 +13,7 @@ use utoipa::ToSchema;
 use super::analysis::TraceAnalysisDto;
 use super::model::{FamilyDto, FrictionModelDto};
 use super::static_friction::StaticFrictionDto;
+use super::warning::WarningDto;
 
 /// Why the search stopped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
@@ -34,10 +35,11 @@ impl From<StopReason> for StopReasonDto {
 }
 
 /// The family a fit is asked for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum FamilyChoiceDto {
     /// Fit every family, pick by an information criterion.
+    #[default]
     Auto,
     Coulomb,
     Stiction,
@@ -321,6 +323,10 @@ impl From<&Verification> for VerificationDto {
 pub struct FitResultDto {
     /// The chosen family's model.
     pub model: FrictionModelDto,
+    /// Why this fit may not be trusted as it is; empty when nothing looks
+    /// wrong. Read these first (`stickslip fit --strict` fails on any).
+    #[serde(default)]
+    pub warnings: Vec<WarningDto>,
     pub compensation: CompensationDto,
     pub verification: VerificationDto,
     /// The chosen family's cost (chi-square); null when the search made no
@@ -351,10 +357,12 @@ impl FitResultDto {
         verification: &Verification,
         static_friction: Option<StaticFrictionDto>,
         seed: u64,
+        warnings: Vec<WarningDto>,
     ) -> Self {
         let r = report;
         FitResultDto {
             model: (&r.model).into(),
+            warnings,
             compensation: compensation.into(),
             verification: verification.into(),
             cost: finite(r.cost),

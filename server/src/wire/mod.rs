@@ -16,8 +16,11 @@ pub mod rig;
 pub mod static_friction;
 pub mod sticking_limits;
 pub mod trace_csv;
+pub mod warning;
 
+mod number;
 mod table;
+mod table_hints;
 
 pub use experiment::{parse_experiment_json, ResolvedExperiment};
 pub use model::{model_to_json, parse_model_json};
