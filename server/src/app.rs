@@ -42,6 +42,7 @@ pub fn router(state: AppState) -> Router {
         .merge(crate::http::sticking_limits::router())
         .merge(crate::http::traces::router())
         .merge(crate::http::fits::router())
+        .merge(crate::http::lists::router())
         .merge(crate::http::models::router())
         .merge(crate::http::ops::router())
         .merge(crate::openapi::router())

@@ -37,6 +37,7 @@ impl Modify for BearerAuth {
         http::sticking_limits::upload, http::sticking_limits::get_one,
         http::traces::upload, http::traces::get_one, http::traces::evaluate,
         http::fits::create_fit, http::fits::get_fit, http::fits::fit_events, http::fits::cancel_fit,
+        http::lists::list_traces, http::lists::list_sticking_limits, http::lists::list_fits,
         http::models::get_model, http::models::rig_models,
         http::ops::healthz, http::ops::readyz, http::ops::metrics, serve_document,
     ),

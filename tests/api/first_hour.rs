@@ -138,3 +138,82 @@ async fn json_and_csv_errors_say_what_to_change() {
     let csv = synthetic_trace(60.0, 100.0).replacen("t,x,u", "T,X,U", 1);
     api.upload_trace(&rig, &csv).await;
 }
+
+#[tokio::test]
+async fn lists_are_newest_first_a_page_at_a_time() {
+    let db = Db::sqlite();
+    let server = Server::start(&db, &["--workers", "1"]);
+    let api = Api::new(&server, &token(&db, "lab"));
+    let rig = api.create_rig().await;
+    let csv = synthetic_trace(60.0, 100.0);
+    let mut traces = Vec::new();
+    for _ in 0..3 {
+        traces.push(api.upload_trace(&rig, &csv).await["id"].clone());
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    let limits = api.upload_limits(&rig).await["id"].clone();
+    let get = |path: String| {
+        let api = &api;
+        async move {
+            let r = api.get(&path).send().await.unwrap();
+            assert_eq!(r.status(), 200, "{path}");
+            r.json::<Value>().await.unwrap()
+        }
+    };
+    let page = get(format!("/v1/rigs/{rig}/traces?limit=2")).await;
+    let ids: Vec<&Value> = page["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| &i["id"])
+        .collect();
+    assert_eq!(ids, [&traces[2], &traces[1]], "{page}");
+    assert_eq!(page["items"][0]["status"], "accepted");
+    let next = page["next"].as_str().unwrap();
+    let page = get(format!("/v1/rigs/{rig}/traces?limit=2&before={next}")).await;
+    assert_eq!(page["items"].as_array().unwrap().len(), 1, "{page}");
+    assert_eq!(page["items"][0]["id"], traces[0]);
+    assert!(page["next"].is_null(), "{page}");
+    let page = get(format!("/v1/rigs/{rig}/sticking-limits")).await;
+    assert_eq!(page["items"][0]["id"], limits, "{page}");
+    assert_eq!(page["items"].as_array().unwrap().len(), 1);
+
+    let body = json!({"trace_id": traces[0], "options": {"max_evaluations": 1_000_000}});
+    let first = api.create_fit(&body).await["id"].clone();
+    tokio::time::sleep(Duration::from_millis(5)).await;
+    let second = api.create_fit(&body).await["id"].clone();
+    let page = get("/v1/fits".to_string()).await;
+    let ids: Vec<&Value> = page["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| &i["id"])
+        .collect();
+    assert_eq!(ids, [&second, &first], "{page}");
+    for f in [&first, &second] {
+        api.post(&format!("/v1/fits/{}/cancel", f.as_str().unwrap()))
+            .send()
+            .await
+            .unwrap();
+    }
+
+    let p = problem(
+        api.get(&format!("/v1/rigs/{rig}/traces?limit=0"))
+            .send()
+            .await
+            .unwrap(),
+        422,
+    )
+    .await;
+    assert_eq!(p["errors"][0]["column"], "limit", "{p}");
+    let other = Api::new(&server, &token(&db, "other"));
+    problem(
+        other
+            .get(&format!("/v1/rigs/{rig}/traces"))
+            .send()
+            .await
+            .unwrap(),
+        404,
+    )
+    .await;
+}

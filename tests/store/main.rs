@@ -13,6 +13,7 @@ use stickslip_server::store::sqlite::SqliteStore;
 use stickslip_server::store::*;
 
 mod contract;
+mod lists;
 
 pub fn pg_base_url() -> String {
     std::env::var("STICKSLIP_TEST_PG")
@@ -64,7 +65,7 @@ macro_rules! contract_tests {
             $(
                 #[tokio::test]
                 async fn $name() {
-                    super::with_sqlite(super::contract::$name).await;
+                    super::with_sqlite(super::$name).await;
                 }
             )*
         }
@@ -72,12 +73,15 @@ macro_rules! contract_tests {
             $(
                 #[tokio::test]
                 async fn $name() {
-                    super::with_pg(super::contract::$name).await;
+                    super::with_pg(super::$name).await;
                 }
             )*
         }
     };
 }
+
+use contract::*;
+use lists::*;
 
 contract_tests!(
     ready_after_migrations,
@@ -92,4 +96,5 @@ contract_tests!(
     release_requeues,
     idempotency_keys,
     idempotency_reservation_expires,
+    lists_are_newest_first_and_paged,
 );

@@ -3,6 +3,7 @@
 //! idempotent replays and timestamps.
 
 pub mod fits;
+pub mod lists;
 pub mod models;
 pub mod ops;
 pub mod rigs;

@@ -12,9 +12,11 @@ use crate::error::{ApiError, Problem};
 use crate::state::AppState;
 use crate::store::Model;
 use crate::wire::fit::{
-    CandidateDto, CompensationDto, FitResultDto, StopReasonDto, UncertaintyDto, VerificationDto,
+    CandidateDto, CompensationDto, FitResultDto, StopReasonDto, VerificationDto,
 };
 use crate::wire::model::{FamilyDto, FrictionModelDto};
+use crate::wire::uncertainty::{ParametersDto, UncertaintyDto};
+use crate::wire::warning::WarningDto;
 
 pub fn router() -> Router<AppState> {
     Router::new()
@@ -36,7 +38,12 @@ pub struct ModelView {
     pub compensation: CompensationDto,
     /// Simulation of the rig's own sampled PD + compensation on the model (and on the uncertainty's edges).
     pub verification: VerificationDto,
-    /// Per-parameter uncertainty; "not identifiable" where the trace cannot pin a parameter down.
+    /// Why the fit may not be trusted as it is; empty when nothing looks wrong.
+    pub warnings: Vec<WarningDto>,
+    /// Per-parameter uncertainty, nested like the model; "not identifiable"
+    /// where the trace cannot pin a parameter down.
+    pub parameters: ParametersDto,
+    /// Deprecated: `parameters` keyed by dotted path; removed in the next release.
     pub uncertainty: UncertaintyDto,
     /// The chosen family's cost (chi-square); null when the search made no finite evaluation.
     pub cost: Option<f64>,
@@ -80,6 +87,8 @@ pub fn model_view(m: &Model) -> Result<ModelView, ApiError> {
         model: r.model,
         compensation: r.compensation,
         verification: r.verification,
+        warnings: r.warnings,
+        parameters: r.parameters,
         uncertainty: r.uncertainty,
         cost: r.cost,
         evaluations: r.evaluations,

@@ -110,6 +110,37 @@ pub struct Dataset {
     pub created_at_ms: i64,
 }
 
+/// A dataset without its body: what a list of a rig's uploads shows.
+#[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
+pub struct DatasetSummary {
+    pub id: String,
+    pub rig_id: String,
+    pub kind: String,
+    pub created_at_ms: i64,
+    /// Its result (estimate or analysis) is stored.
+    pub accepted: bool,
+    /// It was rejected (the error is stored).
+    pub rejected: bool,
+}
+
+/// Where a page of a newest-first list starts: after the row created at
+/// `created_at_ms` with this `id` (rows are ordered by both, descending).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Cursor {
+    pub created_at_ms: i64,
+    pub id: String,
+}
+
+impl Cursor {
+    /// Before every row.
+    pub fn start() -> Self {
+        Cursor {
+            created_at_ms: i64::MAX,
+            id: String::new(),
+        }
+    }
+}
+
 /// Where a fit job is: queued, running, then succeeded, failed or cancelled.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
@@ -314,9 +345,20 @@ pub trait Store: Send + Sync + 'static {
         error: Option<&str>,
     ) -> StoreResult<()>;
     async fn get_dataset(&self, lab_id: &str, id: &str) -> StoreResult<Option<Dataset>>;
+    /// A rig's datasets of one kind, newest first, after `after`; at most `limit`.
+    async fn list_datasets(
+        &self,
+        lab_id: &str,
+        rig_id: &str,
+        kind: &str,
+        after: &Cursor,
+        limit: i64,
+    ) -> StoreResult<Vec<DatasetSummary>>;
 
     async fn insert_fit(&self, f: &NewFit) -> StoreResult<()>;
     async fn get_fit(&self, lab_id: &str, id: &str) -> StoreResult<Option<Fit>>;
+    /// A lab's fits, newest first, after `after`; at most `limit`.
+    async fn list_fits(&self, lab_id: &str, after: &Cursor, limit: i64) -> StoreResult<Vec<Fit>>;
     /// Claims the oldest queued fit, or a running one whose lease expired.
     async fn claim_fit(&self, owner: &str, now_ms: i64, lease_ms: i64) -> StoreResult<Option<Fit>>;
     /// Renews the lease and records progress.

@@ -171,6 +171,51 @@ macro_rules! impl_store {
                 .await
             }
 
+            async fn list_datasets(
+                &self,
+                lab_id: &str,
+                rig_id: &str,
+                kind: &str,
+                after: &$crate::store::Cursor,
+                limit: i64,
+            ) -> $crate::store::StoreResult<Vec<$crate::store::DatasetSummary>> {
+                sqlx::query_as(
+                    "SELECT d.id, d.rig_id, d.kind, d.created_at_ms, \
+                     (r.derived IS NOT NULL) AS accepted, (r.error IS NOT NULL) AS rejected \
+                     FROM datasets d LEFT JOIN dataset_results r ON r.dataset_id = d.id \
+                     WHERE d.lab_id = $1 AND d.rig_id = $2 AND d.kind = $3 \
+                     AND (d.created_at_ms < $4 OR (d.created_at_ms = $4 AND d.id < $5)) \
+                     ORDER BY d.created_at_ms DESC, d.id DESC LIMIT $6",
+                )
+                .bind(lab_id)
+                .bind(rig_id)
+                .bind(kind)
+                .bind(after.created_at_ms)
+                .bind(&after.id)
+                .bind(limit)
+                .fetch_all(&self.read)
+                .await
+            }
+
+            async fn list_fits(
+                &self,
+                lab_id: &str,
+                after: &$crate::store::Cursor,
+                limit: i64,
+            ) -> $crate::store::StoreResult<Vec<$crate::store::Fit>> {
+                sqlx::query_as(
+                    "SELECT * FROM fits WHERE lab_id = $1 \
+                     AND (created_at_ms < $2 OR (created_at_ms = $2 AND id < $3)) \
+                     ORDER BY created_at_ms DESC, id DESC LIMIT $4",
+                )
+                .bind(lab_id)
+                .bind(after.created_at_ms)
+                .bind(&after.id)
+                .bind(limit)
+                .fetch_all(&self.read)
+                .await
+            }
+
             async fn insert_fit(&self, f: &$crate::store::NewFit) -> $crate::store::StoreResult<()> {
                 sqlx::query(
                     "INSERT INTO fits (id, lab_id, rig_id, trace_id, sticking_limits_id, family, seed, max_evaluations, \

@@ -51,7 +51,7 @@ impl From<Motion> for MotionDto {
 }
 
 /// Statistics over the sticks of one side.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
 pub struct SideStatsDto {
     pub sticks: usize,
     pub mean_x_m: f64,
@@ -107,7 +107,11 @@ pub struct SlipDto {
 /// Trace analysis (docs/formats.md): stick intervals, stick positions and breakaway
 /// forces per side, dwell times, period, limit cycle or converging, possible
 /// slip classes.
+// `remote = "Self"`: the derives become inherent functions, and the trait
+// impls below wrap them, so that an analysis stored before `breakaway_plus`
+// existed reads with it filled in.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(remote = "Self")]
 pub struct TraceAnalysisDto {
     pub rows: usize,
     pub duration_s: f64,
@@ -128,9 +132,18 @@ pub struct TraceAnalysisDto {
     pub fs_plus_breakaway_n: Option<f64>,
     /// Mean breakaway reading of Fs- (sticks at x > 0), if any.
     pub fs_minus_breakaway_n: Option<f64>,
-    /// Sticks at x > 0.
+    /// The sticks that break away towards +x (they rest at x < 0): their
+    /// `mean_breakaway_n` reads `Fs+` and is positive, as `fs_plus_breakaway_n`.
+    #[serde(default)]
+    pub breakaway_plus: SideStatsDto,
+    /// The sticks that break away towards -x (they rest at x > 0): their
+    /// `mean_breakaway_n` reads `Fs-` and is negative.
+    #[serde(default)]
+    pub breakaway_minus: SideStatsDto,
+    /// Deprecated (named by where the sticks rest, not by the direction of
+    /// breakaway): the sticks at x > 0, i.e. `breakaway_minus`. Removed in the next release.
     pub stick_plus: SideStatsDto,
-    /// Sticks at x < 0.
+    /// Deprecated: the sticks at x < 0, i.e. `breakaway_plus`. Removed in the next release.
     pub stick_minus: SideStatsDto,
     pub sticks: Vec<StickDto>,
     pub slips: Vec<SlipDto>,
@@ -151,6 +164,8 @@ impl From<&TraceAnalysis> for TraceAnalysisDto {
             amplitude_pp_m: a.amplitude_pp_m,
             fs_plus_breakaway_n: a.fs_plus_breakaway_n(),
             fs_minus_breakaway_n: a.fs_minus_breakaway_n(),
+            breakaway_plus: (&a.minus).into(),
+            breakaway_minus: (&a.plus).into(),
             stick_plus: (&a.plus).into(),
             stick_minus: (&a.minus).into(),
             sticks: a
@@ -178,5 +193,21 @@ impl From<&TraceAnalysis> for TraceAnalysisDto {
                 .collect(),
             notes: a.notes.clone(),
         }
+    }
+}
+
+impl Serialize for TraceAnalysisDto {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        TraceAnalysisDto::serialize(self, s)
+    }
+}
+
+impl<'de> Deserialize<'de> for TraceAnalysisDto {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let mut a = TraceAnalysisDto::deserialize(d)?;
+        // The same sticks under both names, whichever the document had.
+        a.breakaway_plus = a.stick_minus.clone();
+        a.breakaway_minus = a.stick_plus.clone();
+        Ok(a)
     }
 }

@@ -3,16 +3,15 @@
 //! carries as `result`, what a model stores, and what `stickslip fit --json`
 //! prints.
 
-use std::collections::BTreeMap;
-
 use identify::compensation::{Compensation, PdBand, PidRun, PidSummary, RunResult, Verification};
-use identify::fit::{Candidate, FitReport, Goodness, ParamEstimate, StaticLevels, StopReason};
+use identify::fit::{Candidate, FitReport, Goodness, StaticLevels, StopReason};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::analysis::TraceAnalysisDto;
 use super::model::{FamilyDto, FrictionModelDto};
 use super::static_friction::StaticFrictionDto;
+use super::uncertainty::{ParametersDto, UncertaintyDto};
 use super::warning::WarningDto;
 
 /// Why the search stopped.
@@ -69,44 +68,9 @@ pub enum StaticLevelsDto {
     Fitted,
 }
 
-/// One fitted parameter: its value and approximate 95 % interval.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct ParamUncertaintyDto {
-    pub value: f64,
-    pub lower: f64,
-    pub upper: f64,
-    /// False where the trace cannot pin the parameter down (`note` says why).
-    pub identifiable: bool,
-    pub note: Option<String>,
-}
-
 /// A number, or null where the core has none (not finite).
 fn finite(x: f64) -> Option<f64> {
     x.is_finite().then_some(x)
-}
-
-/// Per parameter, by its field path in the model (`slip_plus.b_nspm`).
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
-#[serde(transparent)]
-pub struct UncertaintyDto(pub BTreeMap<String, ParamUncertaintyDto>);
-
-fn uncertainty(ps: &[ParamEstimate]) -> UncertaintyDto {
-    UncertaintyDto(
-        ps.iter()
-            .map(|p| {
-                (
-                    p.name.clone(),
-                    ParamUncertaintyDto {
-                        value: p.value,
-                        lower: p.lower,
-                        upper: p.upper,
-                        identifiable: p.identifiable,
-                        note: p.note.clone(),
-                    },
-                )
-            })
-            .collect(),
-    )
 }
 
 /// How well the best model reproduces the trace.
@@ -138,6 +102,7 @@ impl From<&Goodness> for GoodnessDto {
 
 /// The fit of one family.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(remote = "Self")]
 pub struct CandidateDto {
     pub family: FamilyDto,
     pub model: FrictionModelDto,
@@ -148,6 +113,11 @@ pub struct CandidateDto {
     pub evaluations: u64,
     pub stop_reason: StopReasonDto,
     pub reduced_chi2: f64,
+    /// Per parameter, nested like the model (`parameters.slip_plus.f0_n`).
+    #[serde(default)]
+    pub parameters: ParametersDto,
+    /// Deprecated: `parameters` keyed by dotted path (`"slip_plus.f0_n"`);
+    /// removed in the next release.
     pub uncertainty: UncertaintyDto,
 }
 
@@ -161,7 +131,8 @@ impl From<&Candidate> for CandidateDto {
             evaluations: c.evaluations,
             stop_reason: c.stop_reason.into(),
             reduced_chi2: c.goodness.reduced_chi2,
-            uncertainty: uncertainty(&c.parameters),
+            parameters: ParametersDto::from(&c.parameters[..]),
+            uncertainty: UncertaintyDto::from(&c.parameters[..]),
         }
     }
 }
@@ -320,6 +291,7 @@ impl From<&Verification> for VerificationDto {
 
 /// Everything a fit found.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(remote = "Self")]
 pub struct FitResultDto {
     /// The chosen family's model.
     pub model: FrictionModelDto,
@@ -338,6 +310,12 @@ pub struct FitResultDto {
     pub stop_reason: StopReasonDto,
     /// The seed of the multi-start search.
     pub seed: u64,
+    /// Per parameter, nested like the model (`parameters.slip_plus.f0_n`):
+    /// value, approximate 95 % interval, identifiable.
+    #[serde(default)]
+    pub parameters: ParametersDto,
+    /// Deprecated: `parameters` keyed by dotted path (`"slip_plus.f0_n"`);
+    /// removed in the next release.
     pub uncertainty: UncertaintyDto,
     pub goodness: GoodnessDto,
     pub static_levels: StaticLevelsDto,
@@ -370,7 +348,8 @@ impl FitResultDto {
             iterations: r.iterations,
             stop_reason: r.stop_reason.into(),
             seed,
-            uncertainty: uncertainty(&r.parameters),
+            parameters: ParametersDto::from(&r.parameters[..]),
+            uncertainty: UncertaintyDto::from(&r.parameters[..]),
             goodness: (&r.goodness).into(),
             static_levels: match r.static_levels {
                 StaticLevels::Fixed { .. } => StaticLevelsDto::Fixed,
@@ -381,5 +360,35 @@ impl FitResultDto {
             analysis: (&r.analysis).into(),
             notes: r.notes.clone(),
         }
+    }
+}
+
+// Documents stored before `parameters` existed read with it made from
+// `uncertainty` (the derives are inherent functions under `remote = "Self"`).
+impl Serialize for CandidateDto {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        CandidateDto::serialize(self, s)
+    }
+}
+
+impl<'de> Deserialize<'de> for CandidateDto {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let mut c = CandidateDto::deserialize(d)?;
+        c.parameters = ParametersDto::from(&c.uncertainty);
+        Ok(c)
+    }
+}
+
+impl Serialize for FitResultDto {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        FitResultDto::serialize(self, s)
+    }
+}
+
+impl<'de> Deserialize<'de> for FitResultDto {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let mut r = FitResultDto::deserialize(d)?;
+        r.parameters = ParametersDto::from(&r.uncertainty);
+        Ok(r)
     }
 }

@@ -16,6 +16,7 @@ pub mod rig;
 pub mod static_friction;
 pub mod sticking_limits;
 pub mod trace_csv;
+pub mod uncertainty;
 pub mod warning;
 
 mod number;

@@ -24,9 +24,20 @@ pub struct PositionTrendDto {
     pub significant: bool,
     /// The level at x = 0 (N).
     pub intercept_n: f64,
+    /// The significance level `p_value` is compared with (0.01).
+    #[serde(default = "default_significance")]
+    pub significance: f64,
+    /// Deprecated: `significance` under its old name (it is not the model's
+    /// `alpha_mps`); removed in the next release.
     pub alpha: f64,
     /// What the level was regressed on.
     pub against: String,
+}
+
+/// The significance of documents stored before `significance` had its own
+/// name: every estimate the service and the CLI make uses the default.
+fn default_significance() -> f64 {
+    identify::static_friction::EstimateOptions::default().trend_alpha
 }
 
 /// The level against `kp` (reported, not used).
@@ -36,8 +47,14 @@ pub struct GainTrendDto {
     pub slope_m: f64,
     pub p_value: f64,
     pub significant: bool,
+    /// The level at kp = 0 (N).
     pub intercept_n: f64,
+    /// The significance level `p_value` is compared with (0.01).
+    #[serde(default = "default_significance")]
+    pub significance: f64,
+    /// Deprecated: `significance` under its old name; removed in the next release.
     pub alpha: f64,
+    /// What the level was regressed on.
     pub against: String,
 }
 
@@ -86,6 +103,7 @@ impl From<&Trend> for PositionTrendDto {
             p_value: t.p_value,
             significant: t.significant,
             intercept_n: t.intercept_n,
+            significance: t.alpha,
             alpha: t.alpha,
             against: t.against.to_string(),
         }
@@ -99,6 +117,7 @@ impl From<&Trend> for GainTrendDto {
             p_value: t.p_value,
             significant: t.significant,
             intercept_n: t.intercept_n,
+            significance: t.alpha,
             alpha: t.alpha,
             against: t.against.to_string(),
         }
