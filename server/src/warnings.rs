@@ -11,6 +11,7 @@ use identify::controller::Experiment;
 use identify::fit::{FitReport, StopReason};
 use identify::trace::Trace;
 
+use crate::cli::decimal::clean;
 use crate::wire::warning::{WarningCode, WarningDto};
 
 /// Above this reduced chi-square the misfit is not the log's noise. A model
@@ -108,24 +109,11 @@ pub fn input_warnings(trace: &Trace, exp: &Experiment, period_s: Option<f64>) ->
         w.push(WarningDto::new(
             WarningCode::PositionsOutOfRange,
             format!(
-                "positions reach {x_max} m, beyond a positioning rig's range: the column x \
-                 takes metres (millimetres logged as metres?)"
+                "positions reach {} m, beyond a positioning rig's range: the column x \
+                 takes metres (millimetres logged as metres?)",
+                clean(x_max)
             ),
         ));
-    } else if let Some(limit) = exp.controller.force_limit_n {
-        // Where the proportional term alone is ten times the saturation, the
-        // rig could not have been under the control the metadata describes.
-        let kp = exp.controller.gains.kp;
-        if kp > 0.0 && kp * x_max > 10.0 * limit {
-            w.push(WarningDto::new(
-                WarningCode::PositionsOutOfRange,
-                format!(
-                    "positions reach {x_max} m, where kp·x is {:.1} N against a saturation of \
-                     {limit} N: check the units of x and of kp",
-                    kp * x_max
-                ),
-            ));
-        }
     }
     let t = trace.t_s();
     let mut steps: Vec<f64> = t.windows(2).map(|p| p[1] - p[0]).collect();
@@ -135,14 +123,17 @@ pub fn input_warnings(trace: &Trace, exp: &Experiment, period_s: Option<f64>) ->
         let longer_than_period = period_s.is_some_and(|p| dt > p);
         if dt > MAX_PLAUSIBLE_LOG_INTERVAL_S || longer_than_period {
             let against = match period_s {
-                Some(p) if longer_than_period => format!("longer than the motion's period ({p} s)"),
+                Some(p) if longer_than_period => {
+                    format!("longer than the motion's period ({} s)", clean(p))
+                }
                 _ => format!("slower than stick-slip can be followed (at most {MAX_PLAUSIBLE_LOG_INTERVAL_S} s)"),
             };
             w.push(WarningDto::new(
                 WarningCode::LogIntervalLong,
                 format!(
-                    "logged every {dt} s, {against}: the column t takes seconds \
-                     (milliseconds logged as seconds?)"
+                    "logged every {} s, {against}: the column t takes seconds \
+                     (milliseconds logged as seconds?)",
+                    clean(dt)
                 ),
             ));
         }
@@ -154,11 +145,51 @@ pub fn input_warnings(trace: &Trace, exp: &Experiment, period_s: Option<f64>) ->
             w.push(WarningDto::new(
                 WarningCode::ForcesBeyondSaturation,
                 format!(
-                    "logged forces reach {u_max} N, beyond the controller's saturation \
-                     force_limit_n = {limit} N: check the units of u and the metadata"
+                    "logged forces reach {} N, beyond the controller's saturation \
+                     force_limit_n = {limit} N: check the units of u and the metadata",
+                    clean(u_max)
                 ),
             ));
         }
     }
     w
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn experiment() -> Experiment {
+        crate::wire::parse_experiment_json(include_str!("../../examples/meta-rig.json")).unwrap()
+    }
+
+    fn codes(w: &[WarningDto]) -> Vec<WarningCode> {
+        w.iter().map(|w| w.code).collect()
+    }
+
+    fn trace(scale_t: f64, scale_x: f64, u: f64) -> Trace {
+        let t: Vec<f64> = (0..100).map(|k| k as f64 * 0.125 * scale_t).collect();
+        let x: Vec<f64> = (0..100)
+            .map(|k| 0.01 * scale_x * if k % 20 < 10 { 1.0 } else { -1.0 })
+            .collect();
+        Trace::new(t, x, vec![u; 100]).unwrap()
+    }
+
+    #[test]
+    fn units_that_look_wrong_are_named() {
+        let exp = experiment();
+        assert!(input_warnings(&trace(1.0, 1.0, 1.0), &exp, Some(5.0)).is_empty());
+        let w = input_warnings(&trace(1.0, 1000.0, 1.0), &exp, Some(5.0));
+        assert_eq!(codes(&w), [WarningCode::PositionsOutOfRange]);
+        assert!(w[0].message.contains("reach 10 m"), "{}", w[0]);
+        let w = input_warnings(&trace(1000.0, 1.0, 1.0), &exp, Some(5000.0));
+        assert_eq!(codes(&w), [WarningCode::LogIntervalLong]);
+        assert!(w[0].message.contains("logged every 125 s"), "{}", w[0]);
+        // Slower than the motion's own period: the log cannot show it.
+        let w = input_warnings(&trace(1.0, 1.0, 1.0), &exp, Some(0.1));
+        assert_eq!(codes(&w), [WarningCode::LogIntervalLong]);
+        let w = input_warnings(&trace(1.0, 1.0, 9.0), &exp, Some(5.0));
+        assert_eq!(codes(&w), [WarningCode::ForcesBeyondSaturation]);
+        assert!(w[0].message.contains("7.6 N"), "{}", w[0]);
+    }
 }

@@ -4,7 +4,7 @@
 //! writes to any `Write` (so it is testable in-process); [`Command`] collects
 //! them for the binary, which flattens it into its own subcommands.
 
-mod decimal;
+pub(crate) mod decimal;
 pub mod offline;
 pub mod static_friction;
 

@@ -160,6 +160,7 @@ async fn uploads(
     params(("id" = String, Path, description = "Rig id"), PageQuery),
     responses(
         (status = 200, description = "The rig's traces, newest first", body = UploadPage),
+        (status = 400, description = "A query that does not parse (`limit` not an integer, an unknown parameter)", body = Problem, content_type = "application/problem+json"),
         (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such rig in this lab", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "A bad `limit` or `before`", body = Problem, content_type = "application/problem+json"),
@@ -180,6 +181,7 @@ pub async fn list_traces(
     params(("id" = String, Path, description = "Rig id"), PageQuery),
     responses(
         (status = 200, description = "The rig's sticking-limit tables, newest first", body = UploadPage),
+        (status = 400, description = "A query that does not parse (`limit` not an integer, an unknown parameter)", body = Problem, content_type = "application/problem+json"),
         (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such rig in this lab", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "A bad `limit` or `before`", body = Problem, content_type = "application/problem+json"),
@@ -202,6 +204,7 @@ pub async fn list_sticking_limits(
     params(PageQuery),
     responses(
         (status = 200, description = "The lab's fits, newest first, without their results", body = FitPage),
+        (status = 400, description = "A query that does not parse (`limit` not an integer, an unknown parameter)", body = Problem, content_type = "application/problem+json"),
         (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "A bad `limit` or `before`", body = Problem, content_type = "application/problem+json"),
     ),
