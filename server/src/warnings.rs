@@ -15,8 +15,9 @@ use crate::cli::decimal::clean;
 use crate::wire::warning::{WarningCode, WarningDto};
 
 /// Above this reduced chi-square the misfit is not the log's noise. A model
-/// that explains a trace leaves about 1 (the validation traces of an
-/// independent simulator: 0.9-2.5); a wrong mass or unit leaves tens.
+/// that explains a trace leaves about 1 or less (the twelve validation
+/// traces of an independent simulator: 0.33-0.84; the README's example 1.01);
+/// a mass given twice too large leaves about 100, millimetres for metres 10^5.
 pub const POOR_FIT_REDUCED_CHI2: f64 = 5.0;
 
 /// Beyond this a position is not a positioning rig's (the dissertation's
