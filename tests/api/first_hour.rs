@@ -105,6 +105,16 @@ async fn json_and_csv_errors_say_what_to_change() {
     assert_eq!(p["title"], "Invalid document", "{p}");
     assert_eq!(p["errors"][0]["column"], "family", "{p}");
     assert!(p["type"].as_str().unwrap().ends_with("invalid-document"));
+    // Not JSON at all: 400, and still `errors[]` with the line.
+    let r = api
+        .post("/v1/fits")
+        .header("content-type", "application/json")
+        .body("{\n  \"trace_id\": \n")
+        .send()
+        .await
+        .unwrap();
+    let p = problem(r, 400).await;
+    assert_eq!(p["errors"][0]["line"], 3, "{p}");
     // A byte-order mark before a JSON body is accepted.
     let mut body = "\u{feff}".as_bytes().to_vec();
     body.extend(serde_json::to_vec(&rig_body()).unwrap());

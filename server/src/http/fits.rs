@@ -62,7 +62,7 @@ pub struct FitCreate {
     /// `auto` (fit every family, pick by an information criterion; the default, as on the
     /// CLI), `coulomb`, `stiction`, `exponential` or `general`.
     #[serde(default)]
-    #[schema(example = "auto")]
+    #[schema(example = "auto", default = "auto")]
     pub family: FamilyChoiceDto,
     /// Seed of the multi-start search (default 0). Same inputs and seed, same fit.
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -69,12 +69,23 @@ pub fn json_body<T: serde::de::DeserializeOwned>(body: &[u8]) -> Result<T, ApiEr
         Err(e) => (e.path().to_string(), e.into_inner()),
     };
     if !inner.is_data() {
-        return Err(ApiError::new(
+        // The same shape as every other body error: where, and what.
+        let mut e = ApiError::new(
             StatusCode::BAD_REQUEST,
             "malformed-json",
             "Malformed JSON",
             format!("the body is not a JSON document: {inner}"),
-        ));
+        );
+        let message = inner.to_string();
+        e.errors = vec![FieldError {
+            line: (inner.line() > 0).then_some(inner.line()),
+            column: None,
+            message: match message.rfind(" at line ") {
+                Some(i) => message[..i].to_string(),
+                None => message,
+            },
+        }];
+        return Err(e);
     }
     let message = inner.to_string();
     let message = match message.rfind(" at line ") {
