@@ -39,65 +39,96 @@ pub fn fit_warnings(
     verification: &Verification,
 ) -> Vec<WarningDto> {
     let mut w = input_warnings(trace, exp, report.analysis.period_s);
-    let chi = report.goodness.reduced_chi2;
-    if chi.is_finite() && chi > POOR_FIT_REDUCED_CHI2 {
-        w.push(WarningDto::new(
+    let failed = verification
+        .compensated
+        .iter()
+        .filter(|r| !r.converged)
+        .count();
+    let aics: Vec<(&str, f64)> = report
+        .candidates
+        .iter()
+        .map(|c| (c.family.name(), c.aic))
+        .collect();
+    let identifiable: Vec<bool> = report.parameters.iter().map(|p| p.identifiable).collect();
+    w.extend(
+        [
+            poor_fit(report.goodness.reduced_chi2, exp.mass_kg),
+            not_converged(failed, verification.compensated.len()),
+            weak_family_choice(&aics),
+            nothing_identifiable(&identifiable),
+            budget_reached(
+                matches!(report.stop_reason, StopReason::MaxEvaluations),
+                report.evaluations,
+            ),
+        ]
+        .into_iter()
+        .flatten(),
+    );
+    w
+}
+
+fn poor_fit(reduced_chi2: f64, mass_kg: f64) -> Option<WarningDto> {
+    (reduced_chi2.is_finite() && reduced_chi2 > POOR_FIT_REDUCED_CHI2).then(|| {
+        WarningDto::new(
             WarningCode::PoorFit,
             format!(
-                "reduced chi-square {chi:.1} (about 1 when the model explains the trace): the \
-                 model does not explain the trace; check the mass ({} kg), the gains and the \
-                 units of the trace and metadata",
-                exp.mass_kg
+                "reduced chi-square {reduced_chi2:.1} (about 1 when the model explains the \
+                 trace): the model does not explain the trace; check the mass ({mass_kg} kg), \
+                 the gains and the units of the trace and metadata"
             ),
-        ));
-    }
-    if !verification.all_converged {
-        let failed = verification
-            .compensated
-            .iter()
-            .filter(|r| !r.converged)
-            .count();
-        w.push(WarningDto::new(
+        )
+    })
+}
+
+fn not_converged(failed: usize, runs: usize) -> Option<WarningDto> {
+    (failed > 0).then(|| {
+        WarningDto::new(
             WarningCode::VerificationNotConverged,
             format!(
-                "the compensator did not converge in {failed} of {} simulated runs: do not \
-                 load it into the rig as it is",
-                verification.compensated.len()
+                "the compensator did not converge in {failed} of {runs} simulated runs: do not \
+                 load it into the rig as it is"
             ),
-        ));
-    }
-    if let [best, next, ..] = report.candidates.as_slice() {
-        let margin = next.aic - best.aic;
-        if margin.is_finite() && margin < WEAK_AIC_MARGIN {
-            w.push(WarningDto::new(
-                WarningCode::WeakFamilyChoice,
-                format!(
-                    "{} was chosen over {} by an AIC margin of {margin:.2} (below {WEAK_AIC_MARGIN} \
-                     is weak): the trace hardly tells the two apart",
-                    best.family.name(),
-                    next.family.name()
-                ),
-            ));
-        }
-    }
-    if !report.parameters.is_empty() && report.parameters.iter().all(|p| !p.identifiable) {
-        w.push(WarningDto::new(
+        )
+    })
+}
+
+/// `aics`: the candidates' families and criteria, best first.
+fn weak_family_choice(aics: &[(&str, f64)]) -> Option<WarningDto> {
+    let [(best, a), (next, b), ..] = aics else {
+        return None;
+    };
+    let margin = b - a;
+    (margin.is_finite() && margin < WEAK_AIC_MARGIN).then(|| {
+        WarningDto::new(
+            WarningCode::WeakFamilyChoice,
+            format!(
+                "{best} was chosen over {next} by an AIC margin of {margin:.2} (below \
+                 {WEAK_AIC_MARGIN} is weak): the trace hardly tells the two apart"
+            ),
+        )
+    })
+}
+
+fn nothing_identifiable(identifiable: &[bool]) -> Option<WarningDto> {
+    (!identifiable.is_empty() && identifiable.iter().all(|i| !i)).then(|| {
+        WarningDto::new(
             WarningCode::NothingIdentifiable,
-            "every parameter is flagged not identifiable: the trace does not pin the model down \
-             (too few slips, or slips that all look alike)",
-        ));
-    }
-    if matches!(report.stop_reason, StopReason::MaxEvaluations) {
-        w.push(WarningDto::new(
+            "every parameter is flagged not identifiable: the trace does not pin the model \
+             down (too few slips, or slips that all look alike)",
+        )
+    })
+}
+
+fn budget_reached(reached: bool, evaluations: u64) -> Option<WarningDto> {
+    reached.then(|| {
+        WarningDto::new(
             WarningCode::EvaluationBudgetReached,
             format!(
-                "the search stopped on its evaluation budget after {} evaluations: this is the \
-                 best model so far, not a converged one",
-                report.evaluations
+                "the search stopped on its evaluation budget after {evaluations} evaluations: \
+                 this is the best model so far, not a converged one"
             ),
-        ));
-    }
-    w
+        )
+    })
 }
 
 /// What the inputs alone say about their units: positions, logging interval
@@ -174,6 +205,41 @@ mod tests {
             .map(|k| 0.01 * scale_x * if k % 20 < 10 { 1.0 } else { -1.0 })
             .collect();
         Trace::new(t, x, vec![u; 100]).unwrap()
+    }
+
+    #[test]
+    fn a_fit_not_to_be_trusted_is_named() {
+        assert!(poor_fit(1.01, 1.375).is_none());
+        let w = poor_fit(33.9, 2.75).unwrap();
+        assert_eq!(w.code, WarningCode::PoorFit);
+        assert!(
+            w.message.contains("33.9") && w.message.contains("2.75 kg"),
+            "{w}"
+        );
+        assert!(poor_fit(f64::NAN, 1.0).is_none());
+        assert!(not_converged(0, 45).is_none());
+        assert!(not_converged(3, 45).unwrap().message.contains("3 of 45"));
+        assert!(weak_family_choice(&[("stiction", 458.3), ("general", 461.0)]).is_none());
+        assert!(
+            weak_family_choice(&[("exponential", 83.5), ("coulomb", 85.8), ("general", 90.0)])
+                .is_none()
+        );
+        let w = weak_family_choice(&[("exponential", 83.5), ("coulomb", 84.9)]).unwrap();
+        assert!(
+            w.message
+                .contains("exponential was chosen over coulomb by an AIC margin of 1.40"),
+            "{w}"
+        );
+        assert!(weak_family_choice(&[("stiction", 1.0)]).is_none());
+        assert!(weak_family_choice(&[("stiction", 1.0), ("general", f64::NAN)]).is_none());
+        assert!(nothing_identifiable(&[]).is_none());
+        assert!(nothing_identifiable(&[false, true]).is_none());
+        assert!(nothing_identifiable(&[false, false]).is_some());
+        assert!(budget_reached(false, 10).is_none());
+        assert!(budget_reached(true, 10)
+            .unwrap()
+            .message
+            .contains("after 10 evaluations"));
     }
 
     #[test]
