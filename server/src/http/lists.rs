@@ -15,7 +15,7 @@ use super::{lab_rig, rfc3339};
 use crate::auth::AuthLab;
 use crate::error::{ApiError, FieldError, Problem};
 use crate::state::AppState;
-use crate::store::{Cursor, DatasetSummary};
+use crate::store::{Cursor, UploadRow};
 
 pub fn router() -> Router<AppState> {
     Router::new()
@@ -130,7 +130,7 @@ async fn uploads(
 ) -> Result<UploadPage, ApiError> {
     let (limit, cursor) = (q.limit()?, q.cursor()?);
     lab_rig(state, lab, rig_id).await?;
-    let rows: Vec<DatasetSummary> = state
+    let rows: Vec<UploadRow> = state
         .store
         .list_datasets(lab, rig_id, kind, &cursor, limit)
         .await?;

@@ -110,9 +110,10 @@ pub struct Dataset {
     pub created_at_ms: i64,
 }
 
-/// A dataset without its body: what a list of a rig's uploads shows.
+/// A dataset without its body, as a page of `GET /v1/rigs/{id}/traces` (or
+/// `/sticking-limits`) lists it.
 #[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
-pub struct DatasetSummary {
+pub struct UploadRow {
     pub id: String,
     pub rig_id: String,
     pub kind: String,
@@ -353,7 +354,7 @@ pub trait Store: Send + Sync + 'static {
         kind: &str,
         after: &Cursor,
         limit: i64,
-    ) -> StoreResult<Vec<DatasetSummary>>;
+    ) -> StoreResult<Vec<UploadRow>>;
 
     async fn insert_fit(&self, f: &NewFit) -> StoreResult<()>;
     async fn get_fit(&self, lab_id: &str, id: &str) -> StoreResult<Option<Fit>>;

@@ -178,7 +178,7 @@ macro_rules! impl_store {
                 kind: &str,
                 after: &$crate::store::Cursor,
                 limit: i64,
-            ) -> $crate::store::StoreResult<Vec<$crate::store::DatasetSummary>> {
+            ) -> $crate::store::StoreResult<Vec<$crate::store::UploadRow>> {
                 sqlx::query_as(
                     "SELECT d.id, d.rig_id, d.kind, d.created_at_ms, \
                      (r.derived IS NOT NULL) AS accepted, (r.error IS NOT NULL) AS rejected \
