@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 
 use anyhow::{anyhow, Context};
-use identify::controller::Experiment;
+use identify::controller::{Experiment, Implementation};
 use identify::fit::{FamilyChoice, FitControl, FitProgress};
 use identify::limit_cycle::{predict, MapOptions};
 use identify::simulate::{simulate, Record, SimOptions};
@@ -14,6 +14,7 @@ use identify::static_friction::{estimate, EstimateOptions};
 use identify::trace::{analyze, AnalysisOptions};
 use serde_json::json;
 
+use super::decimal::{clean, on_grid};
 use crate::pipeline::{identify_rig, parse_trace};
 use crate::wire::analysis::TraceAnalysisDto;
 use crate::wire::{self, WireError};
@@ -31,13 +32,15 @@ fn load_trace(path: &PathBuf) -> anyhow::Result<identify::trace::Trace> {
 /// Arguments of `analyze`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct AnalyzeArgs {
-    /// Trace CSV: header t,x,u (s, m, N), any column order.
-    #[arg(long)]
+    /// Trace CSV: header t,x,u (s, m, N), any column order (docs/formats.md).
+    #[arg(long, value_name = "FILE")]
     pub trace: PathBuf,
-    /// Experiment metadata JSON (SPEC §6).
-    #[arg(long)]
+    /// Experiment metadata JSON the trace was taken with (docs/formats.md): the
+    /// position quantum sets the rest tolerance.
+    #[arg(long, value_name = "FILE")]
     pub meta: PathBuf,
-    /// Print exactly one JSON document.
+    /// Print exactly one JSON document (the trace analysis of docs/formats.md)
+    /// instead of the summary. Default: the summary.
     #[arg(long)]
     pub json: bool,
 }
@@ -49,6 +52,9 @@ pub fn run_analyze(args: &AnalyzeArgs, out: &mut dyn Write) -> anyhow::Result<()
         &trace,
         &AnalysisOptions::for_quantum(exp.quantization.position_m),
     );
+    for w in crate::warnings::input_warnings(&trace, &exp, a.period_s) {
+        eprintln!("warning: {w}");
+    }
     if args.json {
         serde_json::to_writer_pretty(&mut *out, &TraceAnalysisDto::from(&a))?;
         writeln!(out)?;
@@ -94,24 +100,36 @@ pub fn run_analyze(args: &AnalyzeArgs, out: &mut dyn Write) -> anyhow::Result<()
 /// Arguments of `fit`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct FitArgs {
-    #[arg(long)]
+    /// Trace CSV to fit: header t,x,u (s, m, N), any column order (docs/formats.md).
+    #[arg(long, value_name = "FILE")]
     pub trace: PathBuf,
-    #[arg(long)]
+    /// Experiment metadata JSON the trace was taken with: mass, controller,
+    /// quantization, optional initial state (docs/formats.md).
+    #[arg(long, value_name = "FILE")]
     pub meta: PathBuf,
-    /// PD sticking-limits CSV: fixes the static levels and gives the bounds
-    /// the compensator must exceed. Without it the levels are fitted.
-    #[arg(long)]
+    /// PD sticking-limits CSV (header kp,x_low,x_high; N/m, m, m): fixes the
+    /// static levels and gives the bounds the compensator must exceed.
+    /// Default: none, the static levels are fitted from the trace.
+    #[arg(long, value_name = "FILE")]
     pub sticking_limits: Option<PathBuf>,
-    /// auto | coulomb | stiction | exponential | general
+    /// Slipping-force family: auto (fit every family, pick by quasi-AIC),
+    /// coulomb, stiction, exponential or general.
     #[arg(long, default_value = "auto")]
     pub family: String,
+    /// Seed of the multi-start search: the same inputs and seed give the same fit.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Budget of simulator runs.
+    /// Budget of simulator runs (cost evaluations) over every family.
     #[arg(long, default_value_t = identify::fit::FitOptions::default().max_evaluations)]
     pub max_evaluations: u64,
+    /// Print exactly one JSON document (the fit result of docs/formats.md)
+    /// instead of the summary. Warnings go to stderr either way.
     #[arg(long)]
     pub json: bool,
+    /// Exit with status 1 when the fit has any warning (the result is still
+    /// printed). Default: warnings are printed and the exit status is 0.
+    #[arg(long)]
+    pub strict: bool,
 }
 
 pub fn run_fit(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<()> {
@@ -149,8 +167,27 @@ pub fn run_fit(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<()> {
     if args.json {
         serde_json::to_writer_pretty(&mut *out, &id.document(args.seed))?;
         writeln!(out)?;
-        return Ok(());
+    } else {
+        write_fit_summary(&id, out)?;
     }
+    // On stderr, after the result: a script reading stdout still gets one
+    // document, and a person sees them last.
+    for w in &id.warnings {
+        eprintln!("warning: {w}");
+    }
+    if args.strict && !id.warnings.is_empty() {
+        return Err(anyhow!(
+            "{} warning(s) and --strict: the fit is not to be trusted as it is",
+            id.warnings.len()
+        ));
+    }
+    Ok(())
+}
+
+fn write_fit_summary(
+    id: &crate::pipeline::Identification,
+    out: &mut dyn Write,
+) -> anyhow::Result<()> {
     let r = &id.report;
     let m = &r.model;
     writeln!(
@@ -235,18 +272,19 @@ pub fn run_fit(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<()> {
 /// Arguments of `simulate`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct SimulateArgs {
-    /// Friction model JSON (SPEC §6).
-    #[arg(long)]
+    /// Friction model JSON (docs/formats.md), e.g. the `model` of a fit result.
+    #[arg(long, value_name = "FILE")]
     pub model: PathBuf,
-    /// Experiment metadata JSON: the controller and the initial state.
-    #[arg(long)]
+    /// Experiment metadata JSON: the controller and the initial state, which
+    /// is required here (docs/formats.md).
+    #[arg(long, value_name = "FILE")]
     pub meta: PathBuf,
-    /// Simulated time (s).
-    #[arg(long)]
+    /// Simulated time, in seconds.
+    #[arg(long, value_name = "SECONDS")]
     pub duration: f64,
-    /// Interval between printed rows (s); default: every controller sample
-    /// (sampled) or every millisecond (continuous).
-    #[arg(long)]
+    /// Interval between printed rows, in seconds. Default: every controller
+    /// sample (sampled) or every millisecond (continuous).
+    #[arg(long, value_name = "SECONDS")]
     pub every: Option<f64>,
 }
 
@@ -255,27 +293,40 @@ pub fn run_simulate(args: &SimulateArgs, out: &mut dyn Write) -> anyhow::Result<
     let model = wire::parse_model_json(&model_text)
         .map_err(|e| anyhow!("{}: {e}", args.model.display()))?;
     let exp = load_experiment(&args.meta)?;
-    let record = match (args.every, exp.controller.implementation) {
-        (Some(dt), _) => Record::Every(dt),
-        (None, identify::controller::Implementation::Continuous { .. }) => Record::Every(1e-3),
-        (None, _) => Record::EveryPeriod,
+    // Without a start the simulator would begin at rest at x = 0, a state
+    // no PID trace is in: a CSV of zeros that looks like an answer.
+    if exp.initial_state.is_none() {
+        return Err(anyhow!(
+            "{}: no `initial_state`: a simulation starts from a known state; add \
+             `\"initial_state\": {{\"x_m\": 0.3, \"v_mps\": 0.0}}` (m, m/s; docs/formats.md). \
+             To lay a fitted model over its trace, use `stickslip evaluate --overlay FILE`",
+            args.meta.display()
+        ));
+    }
+    let (record, t_quantum) = match (args.every, exp.controller.implementation) {
+        (every, Implementation::Continuous { step_s }) => {
+            (Record::Every(every.unwrap_or(1e-3)), step_s)
+        }
+        (Some(dt), _) => (Record::Every(dt), exp.controller.implementation.period_s()),
+        (None, _) => (
+            Record::EveryPeriod,
+            exp.controller.implementation.period_s(),
+        ),
     };
     let opts =
         SimOptions::new(args.duration, record).map_err(|e| anyhow!("--duration/--every: {e}"))?;
     let tr = simulate(&model, &exp, &opts);
+    let f_quantum = exp.quantization.force_n;
     let mut w = csv::Writer::from_writer(out);
     w.write_record(["t", "x", "v", "u", "friction"])?;
     for i in 0..tr.len() {
-        w.write_record(
-            [
-                tr.t_s[i],
-                tr.x_m[i],
-                tr.v_mps[i],
-                tr.u_n[i],
-                tr.friction_n[i],
-            ]
-            .map(|v| format!("{v}")),
-        )?;
+        w.write_record([
+            on_grid(tr.t_s[i], t_quantum),
+            clean(tr.x_m[i]),
+            clean(tr.v_mps[i]),
+            on_grid(tr.u_n[i], f_quantum),
+            on_grid(tr.friction_n[i], f_quantum),
+        ])?;
     }
     w.flush().context("writing the CSV")?;
     Ok(())
@@ -284,14 +335,18 @@ pub fn run_simulate(args: &SimulateArgs, out: &mut dyn Write) -> anyhow::Result<
 /// Arguments of `limit-cycle`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct LimitCycleArgs {
-    #[arg(long)]
+    /// Friction model JSON (docs/formats.md), e.g. the `model` of a fit result.
+    #[arg(long, value_name = "FILE")]
     pub model: PathBuf,
-    /// Experiment metadata JSON with a pid law.
-    #[arg(long)]
+    /// Experiment metadata JSON with a pid law: mass, gains, quantization
+    /// (docs/formats.md).
+    #[arg(long, value_name = "FILE")]
     pub meta: PathBuf,
-    /// Number of map points over [0.25, 1.1] x_H.
+    /// Number of map points (starting positions x_i) over [0.25, 1.1] x_H.
     #[arg(long, default_value_t = MapOptions::default().points)]
     pub points: usize,
+    /// Print exactly one JSON document (map, quadratic fit, fixed point, slope)
+    /// instead of the summary. Default: the summary.
     #[arg(long)]
     pub json: bool,
 }
@@ -357,21 +412,22 @@ pub fn run_limit_cycle(args: &LimitCycleArgs, out: &mut dyn Write) -> anyhow::Re
 /// Arguments of `evaluate`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct EvaluateArgs {
-    /// Trace CSV: header t,x,u (s, m, N), any column order.
-    #[arg(long)]
+    /// Trace CSV: header t,x,u (s, m, N), any column order (docs/formats.md).
+    #[arg(long, value_name = "FILE")]
     pub trace: PathBuf,
-    /// Experiment metadata JSON the trace was taken with.
-    #[arg(long)]
+    /// Experiment metadata JSON the trace was taken with (docs/formats.md).
+    #[arg(long, value_name = "FILE")]
     pub meta: PathBuf,
     /// Friction model JSON to evaluate (the `model` document of a fit).
-    #[arg(long)]
+    #[arg(long, value_name = "FILE")]
     pub model: PathBuf,
-    /// Print exactly one JSON document.
+    /// Print exactly one JSON document (the evaluation of docs/formats.md)
+    /// instead of the summary. Default: the summary.
     #[arg(long)]
     pub json: bool,
     /// Also write the simulated slips laid over the log to this CSV
-    /// (shot, t, x_measured, x_simulated; s, m, m).
-    #[arg(long)]
+    /// (shot, t, x_measured, x_simulated; -, s, m, m). Default: none.
+    #[arg(long, value_name = "FILE")]
     pub overlay: Option<PathBuf>,
 }
 

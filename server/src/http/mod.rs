@@ -3,6 +3,7 @@
 //! idempotent replays and timestamps.
 
 pub mod fits;
+pub mod lists;
 pub mod models;
 pub mod ops;
 pub mod rigs;
@@ -57,6 +58,8 @@ where
 
 /// Reads a JSON body as `T`; see [`ApiJson`].
 pub fn json_body<T: serde::de::DeserializeOwned>(body: &[u8]) -> Result<T, ApiError> {
+    // A byte-order mark is accepted, as in CSV bodies (RFC 8259 §8.1).
+    let body = body.strip_prefix("\u{feff}".as_bytes()).unwrap_or(body);
     let mut de = serde_json::Deserializer::from_slice(body);
     let (path, inner) = match serde_path_to_error::deserialize::<_, T>(&mut de) {
         Ok(v) => match de.end() {
@@ -66,12 +69,23 @@ pub fn json_body<T: serde::de::DeserializeOwned>(body: &[u8]) -> Result<T, ApiEr
         Err(e) => (e.path().to_string(), e.into_inner()),
     };
     if !inner.is_data() {
-        return Err(ApiError::new(
+        // The same shape as every other body error: where, and what.
+        let mut e = ApiError::new(
             StatusCode::BAD_REQUEST,
             "malformed-json",
             "Malformed JSON",
             format!("the body is not a JSON document: {inner}"),
-        ));
+        );
+        let message = inner.to_string();
+        e.errors = vec![FieldError {
+            line: (inner.line() > 0).then_some(inner.line()),
+            column: None,
+            message: match message.rfind(" at line ") {
+                Some(i) => message[..i].to_string(),
+                None => message,
+            },
+        }];
+        return Err(e);
     }
     let message = inner.to_string();
     let message = match message.rfind(" at line ") {
@@ -83,7 +97,7 @@ pub fn json_body<T: serde::de::DeserializeOwned>(body: &[u8]) -> Result<T, ApiEr
         Some(c) => format!("field {c}: {message}"),
         None => message.clone(),
     };
-    Err(ApiError::invalid_upload(
+    Err(ApiError::invalid_document(
         detail,
         vec![FieldError {
             line: None,

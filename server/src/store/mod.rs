@@ -60,7 +60,7 @@ pub struct Rig {
     pub id: String,
     pub lab_id: String,
     pub name: String,
-    /// JSON: `{mass_kg, controller, quantization}` (SPEC §6 without `initial_state`).
+    /// JSON: `{mass_kg, controller, quantization}` (docs/formats.md: without `initial_state`).
     pub defaults: String,
     pub created_at_ms: i64,
 }
@@ -108,6 +108,38 @@ pub struct Dataset {
     pub derived: Option<String>,
     pub error: Option<String>,
     pub created_at_ms: i64,
+}
+
+/// A dataset without its body, as a page of `GET /v1/rigs/{id}/traces` (or
+/// `/sticking-limits`) lists it.
+#[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
+pub struct UploadRow {
+    pub id: String,
+    pub rig_id: String,
+    pub kind: String,
+    pub created_at_ms: i64,
+    /// Its result (estimate or analysis) is stored.
+    pub accepted: bool,
+    /// It was rejected (the error is stored).
+    pub rejected: bool,
+}
+
+/// Where a page of a newest-first list starts: after the row created at
+/// `created_at_ms` with this `id` (rows are ordered by both, descending).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Cursor {
+    pub created_at_ms: i64,
+    pub id: String,
+}
+
+impl Cursor {
+    /// Before every row.
+    pub fn start() -> Self {
+        Cursor {
+            created_at_ms: i64::MAX,
+            id: String::new(),
+        }
+    }
 }
 
 /// Where a fit job is: queued, running, then succeeded, failed or cancelled.
@@ -161,6 +193,8 @@ pub struct NewFit {
     pub max_evaluations: i64,
     pub time_budget_ms: i64,
     pub created_at_ms: i64,
+    /// JSON array of the request's warnings (a budget above the cap), if any.
+    pub request_warnings: Option<String>,
 }
 
 #[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
@@ -188,6 +222,7 @@ pub struct Fit {
     pub finished_at_ms: Option<i64>,
     pub failure: Option<String>,
     pub model_id: Option<String>,
+    pub request_warnings: Option<String>,
 }
 
 impl Fit {
@@ -311,9 +346,20 @@ pub trait Store: Send + Sync + 'static {
         error: Option<&str>,
     ) -> StoreResult<()>;
     async fn get_dataset(&self, lab_id: &str, id: &str) -> StoreResult<Option<Dataset>>;
+    /// A rig's datasets of one kind, newest first, after `after`; at most `limit`.
+    async fn list_datasets(
+        &self,
+        lab_id: &str,
+        rig_id: &str,
+        kind: &str,
+        after: &Cursor,
+        limit: i64,
+    ) -> StoreResult<Vec<UploadRow>>;
 
     async fn insert_fit(&self, f: &NewFit) -> StoreResult<()>;
     async fn get_fit(&self, lab_id: &str, id: &str) -> StoreResult<Option<Fit>>;
+    /// A lab's fits, newest first, after `after`; at most `limit`.
+    async fn list_fits(&self, lab_id: &str, after: &Cursor, limit: i64) -> StoreResult<Vec<Fit>>;
     /// Claims the oldest queued fit, or a running one whose lease expired.
     async fn claim_fit(&self, owner: &str, now_ms: i64, lease_ms: i64) -> StoreResult<Option<Fit>>;
     /// Renews the lease and records progress.
@@ -346,6 +392,8 @@ pub trait Store: Send + Sync + 'static {
     async fn request_cancel(&self, lab_id: &str, id: &str) -> StoreResult<CancelOutcome>;
     /// (queued, running) across all labs, for metrics.
     async fn fit_counts(&self) -> StoreResult<(i64, i64)>;
+    /// How many queued fits (of any lab) are claimed before this one.
+    async fn fits_ahead(&self, created_at_ms: i64, id: &str) -> StoreResult<i64>;
 
     async fn get_model(&self, lab_id: &str, id: &str) -> StoreResult<Option<Model>>;
     /// A rig's models, oldest first.

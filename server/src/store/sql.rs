@@ -171,10 +171,56 @@ macro_rules! impl_store {
                 .await
             }
 
+            async fn list_datasets(
+                &self,
+                lab_id: &str,
+                rig_id: &str,
+                kind: &str,
+                after: &$crate::store::Cursor,
+                limit: i64,
+            ) -> $crate::store::StoreResult<Vec<$crate::store::UploadRow>> {
+                sqlx::query_as(
+                    "SELECT d.id, d.rig_id, d.kind, d.created_at_ms, \
+                     (r.derived IS NOT NULL) AS accepted, (r.error IS NOT NULL) AS rejected \
+                     FROM datasets d LEFT JOIN dataset_results r ON r.dataset_id = d.id \
+                     WHERE d.lab_id = $1 AND d.rig_id = $2 AND d.kind = $3 \
+                     AND (d.created_at_ms < $4 OR (d.created_at_ms = $4 AND d.id < $5)) \
+                     ORDER BY d.created_at_ms DESC, d.id DESC LIMIT $6",
+                )
+                .bind(lab_id)
+                .bind(rig_id)
+                .bind(kind)
+                .bind(after.created_at_ms)
+                .bind(&after.id)
+                .bind(limit)
+                .fetch_all(&self.read)
+                .await
+            }
+
+            async fn list_fits(
+                &self,
+                lab_id: &str,
+                after: &$crate::store::Cursor,
+                limit: i64,
+            ) -> $crate::store::StoreResult<Vec<$crate::store::Fit>> {
+                sqlx::query_as(
+                    "SELECT * FROM fits WHERE lab_id = $1 \
+                     AND (created_at_ms < $2 OR (created_at_ms = $2 AND id < $3)) \
+                     ORDER BY created_at_ms DESC, id DESC LIMIT $4",
+                )
+                .bind(lab_id)
+                .bind(after.created_at_ms)
+                .bind(&after.id)
+                .bind(limit)
+                .fetch_all(&self.read)
+                .await
+            }
+
             async fn insert_fit(&self, f: &$crate::store::NewFit) -> $crate::store::StoreResult<()> {
                 sqlx::query(
                     "INSERT INTO fits (id, lab_id, rig_id, trace_id, sticking_limits_id, family, seed, max_evaluations, \
-                     time_budget_ms, status, created_at_ms) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, 'queued', $10)",
+                     time_budget_ms, status, created_at_ms, request_warnings) \
+                     VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, 'queued', $10, $11)",
                 )
                 .bind(&f.id)
                 .bind(&f.lab_id)
@@ -186,6 +232,7 @@ macro_rules! impl_store {
                 .bind(f.max_evaluations)
                 .bind(f.time_budget_ms)
                 .bind(f.created_at_ms)
+                .bind(&f.request_warnings)
                 .execute(&self.write)
                 .await?;
                 Ok(())
@@ -364,6 +411,19 @@ macro_rules! impl_store {
                     .fetch_one(&self.read)
                     .await?;
                 Ok((q, r))
+            }
+
+            async fn fits_ahead(&self, created_at_ms: i64, id: &str) -> $crate::store::StoreResult<i64> {
+                // The claim's own order: created_at_ms, then id.
+                let (n,): (i64,) = sqlx::query_as(
+                    "SELECT COUNT(*) FROM fits WHERE status = 'queued' \
+                     AND (created_at_ms < $1 OR (created_at_ms = $1 AND id < $2))",
+                )
+                .bind(created_at_ms)
+                .bind(id)
+                .fetch_one(&self.read)
+                .await?;
+                Ok(n)
             }
 
             async fn get_model(&self, lab_id: &str, id: &str) -> $crate::store::StoreResult<Option<$crate::store::Model>> {

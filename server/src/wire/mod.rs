@@ -1,4 +1,4 @@
-//! Wire formats of SPEC §6: the CSV and JSON that rigs, scripts and the
+//! Wire formats of docs/formats.md: the CSV and JSON that rigs, scripts and the
 //! HTTP API exchange. Only the server knows them; `identify` has no serde.
 //!
 //! Every parser validates twice: first the shape (columns, numbers, JSON
@@ -16,8 +16,12 @@ pub mod rig;
 pub mod static_friction;
 pub mod sticking_limits;
 pub mod trace_csv;
+pub mod uncertainty;
+pub mod warning;
 
+mod number;
 mod table;
+mod table_hints;
 
 pub use experiment::{parse_experiment_json, ResolvedExperiment};
 pub use model::{model_to_json, parse_model_json};
