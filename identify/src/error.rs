@@ -22,6 +22,14 @@ pub enum Error {
         field: &'static str,
         message: String,
     },
+    /// An evaluation budget too small to report even one model.
+    #[error("invalid {field}: expected more than {minimum} ({why}), got {got}")]
+    BudgetTooSmall {
+        field: &'static str,
+        minimum: u64,
+        why: String,
+        got: u64,
+    },
     /// A data set as a whole cannot support the computation.
     #[error("insufficient data: {0}")]
     InsufficientData(String),

@@ -28,6 +28,8 @@ mod start;
 mod uncertainty;
 
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 
@@ -100,6 +102,10 @@ pub struct FitOptions {
     pub cost_tolerance: f64,
     /// Upper bound of the viscous coefficients (N·s/m).
     pub b_max_nspm: f64,
+    /// Wall-clock budget of the search (s): when it is spent the fit ends
+    /// with the best model so far and [`StopReason::TimeBudget`]. `None`:
+    /// no limit but the evaluations'.
+    pub time_budget_s: Option<f64>,
 }
 
 impl Default for FitOptions {
@@ -113,6 +119,7 @@ impl Default for FitOptions {
             max_evaluations: 6000,
             cost_tolerance: 0.01,
             b_max_nspm: 100.0,
+            time_budget_s: None,
         }
     }
 }
@@ -140,6 +147,8 @@ pub enum StopReason {
     Converged,
     /// The evaluation budget ran out first (the best point so far is kept).
     MaxEvaluations,
+    /// The time budget ran out first (the best point so far is kept).
+    TimeBudget,
 }
 
 impl StopReason {
@@ -147,6 +156,7 @@ impl StopReason {
         match self {
             StopReason::Converged => "converged",
             StopReason::MaxEvaluations => "max_evaluations",
+            StopReason::TimeBudget => "time_budget",
         }
     }
 }
@@ -464,6 +474,11 @@ fn check_options(options: &FitOptions) -> Result<()> {
             ));
         }
     }
+    if let Some(t) = options.time_budget_s {
+        if !(t > 0.0 && t.is_finite()) {
+            return Err(Error::param("time_budget_s", "> 0 and finite", t));
+        }
+    }
     if !(options.b_max_nspm > 0.0) {
         return Err(Error::param("b_max_nspm", "> 0", options.b_max_nspm));
     }
@@ -480,14 +495,29 @@ fn fit_family(
     share: u64,
 ) -> (Candidate, Vec<f64>) {
     let (m, exp) = (&obj.measured, obj.exp);
-    let res = |z: &[f64]| -> Option<Vec<f64>> {
+    let raw_res = |z: &[f64]| -> Option<Vec<f64>> {
         let model = spec.model(z).ok()?;
         Some(residuals(m, exp, &model, Shots::All))
     };
-    let cost = |z: &[f64]| -> f64 {
-        res(z).map_or(MAX_RESIDUAL * MAX_RESIDUAL * m.x.len() as f64, |r| {
-            sum_sq(&r)
-        })
+    let worst = MAX_RESIDUAL * MAX_RESIDUAL * m.x.len() as f64;
+    // The best point of the whole cost seen so far, with its residuals:
+    // where the budget or the clock stops the search, that is the result.
+    let seen: Mutex<Option<(f64, Vec<f64>, Vec<f64>)>> = Mutex::new(None);
+    let keep = |z: &[f64], r: &[f64]| {
+        let c = sum_sq(r);
+        let mut b = seen.lock().unwrap_or_else(|e| e.into_inner());
+        if b.as_ref().is_none_or(|b| c < b.0) {
+            *b = Some((c, z.to_vec(), r.to_vec()));
+        }
+    };
+    // What the search evaluates: each run spends from the budget first.
+    let res = |z: &[f64]| -> Option<Vec<f64>> {
+        if !budget.spend() {
+            return None;
+        }
+        let r = raw_res(z)?;
+        keep(z, &r);
+        Some(r)
     };
     // Starts: the best grid points of each direction. The shooting cost is
     // a smooth least-squares problem, and it separates by direction: a slip
@@ -500,8 +530,8 @@ fn fit_family(
     // and Levenberg-Marquardt finds the bottom. A joint polish over both
     // directions and every shot (the start-up's included) ends it.
     let n_starts = options.starts.max(1) + 3;
-    let (starts, scan_evals) = start::starts(m, exp, spec, n_starts);
-    budget.evaluations.fetch_add(scan_evals, Ordering::Relaxed);
+    let spend = || budget.spend();
+    let (starts, scan_evals) = start::starts(m, exp, spec, n_starts, (share / 2) as usize, &spend);
     let mut z_joint = starts[0].clone();
     let mut iterations = 0;
     let mut converged = true;
@@ -530,15 +560,17 @@ fn fit_family(
             }
             z
         };
-        let res_d = |zd: &[f64]| -> Option<Vec<f64>> {
+        let raw_res_d = |zd: &[f64]| -> Option<Vec<f64>> {
             let model = spec.model(&embed(zd)).ok()?;
             Some(residuals(m, exp, &model, Shots::Breaking(d)))
         };
-        let cost_d = |zd: &[f64]| -> f64 {
-            res_d(zd).map_or(MAX_RESIDUAL * MAX_RESIDUAL * m.x.len() as f64, |r| {
-                sum_sq(&r)
-            })
+        let res_d = |zd: &[f64]| -> Option<Vec<f64>> {
+            if !budget.spend() {
+                return None;
+            }
+            raw_res_d(zd)
         };
+        let cost_d = |zd: &[f64]| -> f64 { raw_res_d(zd).map_or(worst, |r| sum_sq(&r)) };
         let mut best: Option<(Vec<f64>, f64)> = None;
         let here = [z_joint.clone()];
         let from: &[Vec<f64>] = if sweep == 0 { &starts } else { &here };
@@ -549,7 +581,6 @@ fn fit_family(
             let zd0: Vec<f64> = idx.iter().map(|&i| z0[i]).collect();
             let (zd, c, e) = uncertainty::polish(&res_d, &zd0, 15);
             evals_dir += e;
-            budget.evaluations.fetch_add(e, Ordering::Relaxed);
             if best.as_ref().is_none_or(|b| c < b.1) {
                 best = Some((zd, c));
             }
@@ -580,34 +611,36 @@ fn fit_family(
         if !budget.exhausted() {
             let (zp, cp, e) = uncertainty::polish(&res_d, &zd, 10);
             evals_dir += e;
-            budget.evaluations.fetch_add(e, Ordering::Relaxed);
             if cp < c {
                 zd = zp;
             }
         }
         z_joint = embed(&zd);
     }
-    let (mut z, mut c) = (z_joint.clone(), cost(&z_joint));
-    let mut evals_polish = 1;
+    // The joint polish, where the budget allows; then the best point seen.
+    let _ = res(&z_joint);
     if !budget.exhausted() {
-        let (zp, cp, e) = uncertainty::polish(&res, &z, 8);
-        evals_polish += e;
-        if cp < c {
-            (z, c) = (zp, cp);
-        }
+        let _ = uncertainty::polish(&res, &z_joint, 8);
     }
+    let k = spec.len();
+    let (c, z, r) = match seen.into_inner().unwrap_or_else(|e| e.into_inner()) {
+        Some(best) => best,
+        None => {
+            // The budget ran out before one whole evaluation: report the
+            // best start, out of the reserve.
+            budget.report(1);
+            let r = raw_res(&z_joint).unwrap_or_default();
+            (sum_sq(&r), z_joint, r)
+        }
+    };
     let model = spec
         .model(&z)
         .expect("the transforms keep parameters valid");
-    let r = res(&z).unwrap_or_default();
-    let k = spec.len();
     let dof = r.len().saturating_sub(k).max(1);
     let s2 = (c / dof as f64).max(1.0);
-    let j = uncertainty::jacobian(&res, &z, r.len());
-    evals_polish += 2 * k as u64 + 1;
-    budget
-        .evaluations
-        .fetch_add(evals_polish, Ordering::Relaxed);
+    // The intervals and the goodness come out of the reserve.
+    budget.report(2 * k as u64 + 1);
+    let j = uncertainty::jacobian(&raw_res, &z, r.len());
     let cl = clusters(m, r.len());
     let parameters = uncertainty::estimates(spec, &z, &model, j.as_ref(), s2, &r, &cl);
     let c_hat = overdispersion(&r, &cl);
@@ -623,11 +656,11 @@ fn fit_family(
             evaluations: 0,
             iterations,
             overdispersion: c_hat,
-            stop_reason: if converged {
+            stop_reason: budget.reason().unwrap_or(if converged {
                 StopReason::Converged
             } else {
                 StopReason::MaxEvaluations
-            },
+            }),
         },
         z,
     )
@@ -665,12 +698,32 @@ pub fn fit(
         }
     };
     let families = options.family.families();
-    let budget = Budget::new(control, options.max_evaluations.max(1));
-    let share = options.max_evaluations / families.len() as u64;
     let specs: Vec<Spec> = families
         .iter()
         .map(|&f| Spec::new(f, fs, fit_levels, options.b_max_nspm, options.alpha_mps))
         .collect();
+    // Each family's report: its residuals, its goodness, its Jacobian.
+    let reserve: u64 = specs.iter().map(|s| 2 * s.len() as u64 + 2).sum();
+    if options.max_evaluations <= reserve {
+        return Err(Error::BudgetTooSmall {
+            field: "max_evaluations",
+            minimum: reserve,
+            why: format!(
+                "the evaluations that reporting {} takes, before any search",
+                families
+                    .iter()
+                    .map(|f| f.name())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+            got: options.max_evaluations,
+        });
+    }
+    let deadline = options
+        .time_budget_s
+        .map(|s| Instant::now() + Duration::from_secs_f64(s));
+    let budget = Budget::new(control, options.max_evaluations, reserve, deadline);
+    let share = budget.search_max / families.len() as u64;
     let mut fitted: Vec<(Candidate, Spec)> = specs
         .into_par_iter()
         .map(|spec| {
@@ -761,15 +814,16 @@ pub fn fit(
     let candidates: Vec<Candidate> = fitted.into_iter().map(|(c, _)| c).collect();
     let evaluations = budget.evaluations.load(Ordering::Relaxed);
     let iterations = candidates.iter().map(|c| c.iterations).sum();
-    let stop_reason = if candidates
-        .iter()
-        .all(|c| c.stop_reason == StopReason::Converged)
-        && evaluations < options.max_evaluations
-    {
-        StopReason::Converged
-    } else {
-        StopReason::MaxEvaluations
-    };
+    let stop_reason = budget.reason().unwrap_or(
+        if candidates
+            .iter()
+            .all(|c| c.stop_reason == StopReason::Converged)
+        {
+            StopReason::Converged
+        } else {
+            StopReason::MaxEvaluations
+        },
+    );
     Ok(FitReport {
         model: best.model,
         family: best.family,

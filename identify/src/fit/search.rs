@@ -3,44 +3,98 @@
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
+use std::time::Instant;
 
 use argmin::core::{CostFunction, Executor, State, TerminationReason, TerminationStatus};
 use argmin::solver::neldermead::NelderMead;
 
 use super::objective::MAX_RESIDUAL;
-use super::{FitControl, FitProgress};
+use super::{FitControl, FitProgress, StopReason};
 use crate::friction::Family;
 
-/// What every run of a fit shares: the evaluation budget, the counters the
-/// progress reports, the caller's control.
+/// What every run of a fit shares: the evaluation budget, the clock, the
+/// counters the progress reports, the caller's control.
+///
+/// The budget is a hard cap: every simulator run of the search asks
+/// [`Budget::spend`] first, and the evaluations each family needs to report
+/// its best point (its residuals, its goodness, the Jacobian of its
+/// intervals) are set aside from the start, so the total never passes
+/// `max_evaluations`.
 pub(crate) struct Budget<'a> {
     pub control: &'a FitControl<'a>,
-    pub max_evaluations: u64,
+    /// What the searches may spend: `max_evaluations` less the reports'.
+    pub search_max: u64,
+    pub deadline: Option<Instant>,
     pub evaluations: AtomicU64,
     pub iterations: AtomicU64,
     pub best: Mutex<f64>,
 }
 
 impl<'a> Budget<'a> {
-    pub(crate) fn new(control: &'a FitControl<'a>, max_evaluations: u64) -> Self {
+    pub(crate) fn new(
+        control: &'a FitControl<'a>,
+        max_evaluations: u64,
+        reserve: u64,
+        deadline: Option<Instant>,
+    ) -> Self {
         Budget {
             control,
-            max_evaluations,
+            search_max: max_evaluations.saturating_sub(reserve),
+            deadline,
             evaluations: AtomicU64::new(0),
             iterations: AtomicU64::new(0),
             best: Mutex::new(f64::INFINITY),
         }
     }
 
-    /// Whether the budget is spent or the caller cancelled.
-    pub(crate) fn exhausted(&self) -> bool {
+    pub(crate) fn cancelled(&self) -> bool {
         self.control.cancel.load(Ordering::Relaxed)
-            || self.evaluations.load(Ordering::Relaxed) >= self.max_evaluations
     }
 
-    /// Counts one evaluation of `family` that cost `cost`.
+    fn past_deadline(&self) -> bool {
+        self.deadline.is_some_and(|d| Instant::now() >= d)
+    }
+
+    /// Whether the budget is spent, the time is up or the caller cancelled.
+    pub(crate) fn exhausted(&self) -> bool {
+        self.cancelled()
+            || self.evaluations.load(Ordering::Relaxed) >= self.search_max
+            || self.past_deadline()
+    }
+
+    /// Takes one evaluation from the search's budget; false (and nothing
+    /// taken) when it is spent, the time is up or the caller cancelled.
+    pub(crate) fn spend(&self) -> bool {
+        if self.cancelled() || self.past_deadline() {
+            return false;
+        }
+        let n = self.evaluations.fetch_add(1, Ordering::Relaxed);
+        if n >= self.search_max {
+            self.evaluations.fetch_sub(1, Ordering::Relaxed);
+            return false;
+        }
+        true
+    }
+
+    /// Counts `n` evaluations of a report, which the reserve covers.
+    pub(crate) fn report(&self, n: u64) {
+        self.evaluations.fetch_add(n, Ordering::Relaxed);
+    }
+
+    /// Why the fit stopped, as far as the budget knows.
+    pub(crate) fn reason(&self) -> Option<StopReason> {
+        if self.past_deadline() {
+            Some(StopReason::TimeBudget)
+        } else if self.evaluations.load(Ordering::Relaxed) >= self.search_max {
+            Some(StopReason::MaxEvaluations)
+        } else {
+            None
+        }
+    }
+
+    /// Reports progress after an evaluation of `family` that cost `cost`.
     pub(crate) fn count(&self, family: Family, cost: f64) {
-        let total = self.evaluations.fetch_add(1, Ordering::Relaxed) + 1;
+        let total = self.evaluations.load(Ordering::Relaxed);
         let best = {
             let mut b = self.best.lock().unwrap_or_else(|e| e.into_inner());
             if cost < *b {
@@ -91,7 +145,7 @@ impl CostFunction for Problem<'_, '_> {
 
     fn cost(&self, z: &Vec<f64>) -> Result<f64, argmin::core::Error> {
         let n = self.local.fetch_add(1, Ordering::Relaxed);
-        if self.budget.exhausted() {
+        if !self.budget.spend() {
             if n <= self.dims {
                 return Ok(MAX_RESIDUAL * MAX_RESIDUAL);
             }
@@ -181,7 +235,7 @@ mod tests {
             progress: &quiet,
         };
         let rosen = |z: &[f64]| (1.0 - z[0]).powi(2) + 100.0 * (z[1] - z[0] * z[0]).powi(2);
-        let budget = Budget::new(&control, 100_000);
+        let budget = Budget::new(&control, 100_000, 0, None);
         let r = nelder_mead(
             &rosen,
             Family::Stiction,
@@ -196,7 +250,7 @@ mod tests {
             "{:?}",
             r.z
         );
-        let small = Budget::new(&control, 30);
+        let small = Budget::new(&control, 30, 0, None);
         let r = nelder_mead(
             &rosen,
             Family::Stiction,

@@ -91,22 +91,34 @@ fn z_for(spec: &Spec, plus: &[f64; 5], minus: &[f64; 5]) -> Vec<f64> {
 /// The best starts of `spec`'s family, best first: each direction's best
 /// grid point combined, then the runners-up. Returns the starts and the
 /// number of cost evaluations the scan spent.
+///
+/// At most `limit` grid points are scored (every `n`-th, when the grid is
+/// larger), each only if `spend` grants it an evaluation.
 pub(crate) fn starts(
     m: &Measured,
     exp: &Experiment,
     spec: &Spec,
     count: usize,
+    limit: usize,
+    spend: &dyn Fn() -> bool,
 ) -> (Vec<Vec<f64>>, u64) {
     let fitted_fs = spec.params.iter().any(|p| matches!(p.kind, Kind::Fs(_)));
     let offsets: &[f64] = if fitted_fs { &FS_OFFSETS } else { &FS_OFFSETS[..1] };
-    let g: Vec<[f64; 5]> = grid(spec.family)
+    let full: Vec<[f64; 5]> = grid(spec.family)
         .into_iter()
         .flat_map(|p| offsets.iter().map(move |&o| [p[0], p[1], p[2], p[3], o]))
         .collect();
+    let stride = full.len().div_ceil(limit.max(1)).max(1);
+    let g: Vec<[f64; 5]> = full.into_iter().step_by(stride).collect();
+    let mut spent = 0u64;
     let scores: Vec<(f64, f64)> = g
         .iter()
         .map(|p| {
             let z = z_for(spec, p, p);
+            if !spend() {
+                return (f64::INFINITY, f64::INFINITY);
+            }
+            spent += 1;
             match spec.model(&z) {
                 Ok(model) => (
                     sum_sq(&residuals(
@@ -140,7 +152,7 @@ pub(crate) fn starts(
         })
         .collect();
     // Each grid point simulates every shot once (two half-costs).
-    (out, g.len() as u64)
+    (out, spent)
 }
 
 #[cfg(test)]
