@@ -11,6 +11,7 @@ pub mod jobs;
 pub mod metrics;
 pub mod openapi;
 pub mod pipeline;
+pub mod plot;
 pub mod serve;
 pub mod state;
 pub mod store;
