@@ -12,6 +12,7 @@ pub mod metrics;
 pub mod openapi;
 pub mod pipeline;
 pub mod plot;
+pub mod report;
 pub mod serve;
 pub mod state;
 pub mod store;

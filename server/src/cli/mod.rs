@@ -4,6 +4,7 @@
 //! writes to any `Write` (so it is testable in-process); [`Command`] collects
 //! them for the binary, which flattens it into its own subcommands.
 
+pub mod fit;
 pub mod offline;
 pub mod static_friction;
 
@@ -22,7 +23,7 @@ pub enum Command {
     /// Analyze a PID limit-cycle trace: sticks, breakaway forces, dwell, period, motion class.
     Analyze(offline::AnalyzeArgs),
     /// Fit the slipping force to a trace and design + verify the compensator.
-    Fit(offline::FitArgs),
+    Fit(fit::FitArgs),
     /// Simulate a friction model under the metadata's controller; CSV t,x,v,u,friction on stdout.
     Simulate(offline::SimulateArgs),
     /// Iteration map, fixed point and slope of the PID limit cycle (§4.3).
@@ -40,7 +41,7 @@ pub fn run(cmd: Command) -> ExitCode {
     let result = match &cmd {
         Command::StaticFriction(args) => static_friction::run(args, &mut out),
         Command::Analyze(args) => offline::run_analyze(args, &mut out),
-        Command::Fit(args) => offline::run_fit(args, &mut out),
+        Command::Fit(args) => fit::run_fit(args, &mut out),
         Command::Simulate(args) => offline::run_simulate(args, &mut out),
         Command::LimitCycle(args) => offline::run_limit_cycle(args, &mut out),
         Command::Evaluate(args) => offline::run_evaluate(args, &mut out),
@@ -53,6 +54,22 @@ pub fn run(cmd: Command) -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// Writes each `(name, svg)` to `dir/name.svg`, creating `dir`; says on
+/// stderr what it wrote (stdout stays the command's own output).
+pub fn write_plots<'a>(
+    dir: &Path,
+    plots: impl IntoIterator<Item = (&'a str, Result<String, crate::plot::PlotError>)>,
+) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    for (name, svg) in plots {
+        let svg = svg.with_context(|| format!("figure {name}"))?;
+        let path = dir.join(format!("{name}.svg"));
+        std::fs::write(&path, svg).with_context(|| format!("cannot write {}", path.display()))?;
+        eprintln!("wrote {}", path.display());
+    }
+    Ok(())
 }
 
 /// Reads a UTF-8 text file; the error names the file and says what failed.

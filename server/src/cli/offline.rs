@@ -1,29 +1,27 @@
-//! `analyze`, `fit`, `simulate` and `limit-cycle`: the trace-side offline
-//! subcommands, on local files, through the same pipeline as the service.
+//! `analyze`, `simulate`, `limit-cycle` and `evaluate`: the trace-side
+//! offline subcommands (`fit` has its own module), on local files, through
+//! the same pipeline as the service.
 
 use std::io::Write;
 use std::path::PathBuf;
-use std::sync::atomic::AtomicBool;
 
 use anyhow::{anyhow, Context};
 use identify::controller::Experiment;
-use identify::fit::{FamilyChoice, FitControl, FitProgress};
 use identify::limit_cycle::{predict, MapOptions};
 use identify::simulate::{simulate, Record, SimOptions};
-use identify::static_friction::{estimate, EstimateOptions};
 use identify::trace::{analyze, AnalysisOptions};
 use serde_json::json;
 
-use crate::pipeline::{identify_rig, parse_trace};
+use crate::pipeline::parse_trace;
 use crate::wire::analysis::TraceAnalysisDto;
 use crate::wire::{self, WireError};
 
-fn load_experiment(path: &PathBuf) -> anyhow::Result<Experiment> {
+pub(super) fn load_experiment(path: &PathBuf) -> anyhow::Result<Experiment> {
     let text = super::read_file(path)?;
     wire::parse_experiment_json(&text).map_err(|e| anyhow!("{}: {e}", path.display()))
 }
 
-fn load_trace(path: &PathBuf) -> anyhow::Result<identify::trace::Trace> {
+pub(super) fn load_trace(path: &PathBuf) -> anyhow::Result<identify::trace::Trace> {
     let text = super::read_file(path)?;
     parse_trace(&text, usize::MAX).map_err(|e: WireError| anyhow!("{}: {e}", path.display()))
 }
@@ -91,147 +89,6 @@ pub fn run_analyze(args: &AnalyzeArgs, out: &mut dyn Write) -> anyhow::Result<()
     Ok(())
 }
 
-/// Arguments of `fit`.
-#[derive(Debug, Clone, clap::Args)]
-pub struct FitArgs {
-    #[arg(long)]
-    pub trace: PathBuf,
-    #[arg(long)]
-    pub meta: PathBuf,
-    /// PD sticking-limits CSV: fixes the static levels and gives the bounds
-    /// the compensator must exceed. Without it the levels are fitted.
-    #[arg(long)]
-    pub sticking_limits: Option<PathBuf>,
-    /// auto | coulomb | stiction | exponential | general
-    #[arg(long, default_value = "auto")]
-    pub family: String,
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Budget of simulator runs.
-    #[arg(long, default_value_t = identify::fit::FitOptions::default().max_evaluations)]
-    pub max_evaluations: u64,
-    #[arg(long)]
-    pub json: bool,
-}
-
-pub fn run_fit(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<()> {
-    let trace = load_trace(&args.trace)?;
-    let exp = load_experiment(&args.meta)?;
-    let family = FamilyChoice::parse(&args.family).map_err(|e| anyhow!("--family: {e}"))?;
-    let sticking = match &args.sticking_limits {
-        Some(p) => {
-            let text = super::read_file(p)?;
-            let rows = wire::parse_sticking_limits_csv(&text)
-                .map_err(|e| anyhow!("{}: {e}", p.display()))?;
-            Some(
-                estimate(&rows, &EstimateOptions::default())
-                    .map_err(|e| anyhow!("{}: {}", p.display(), WireError::from(e)))?,
-            )
-        }
-        None => None,
-    };
-    let cancel = AtomicBool::new(false);
-    let quiet = |_: &FitProgress| {};
-    let control = FitControl {
-        cancel: &cancel,
-        progress: &quiet,
-    };
-    let id = identify_rig(
-        &trace,
-        &exp,
-        sticking,
-        family,
-        args.seed,
-        args.max_evaluations,
-        &control,
-    )
-    .map_err(|e| anyhow!("{}: {}", args.trace.display(), e))?;
-    if args.json {
-        serde_json::to_writer_pretty(&mut *out, &id.document(args.seed))?;
-        writeln!(out)?;
-        return Ok(());
-    }
-    let r = &id.report;
-    let m = &r.model;
-    writeln!(
-        out,
-        "family: {} (cost {:.2}, reduced chi2 {:.2}, {} evaluations, {})",
-        r.family.name(),
-        r.cost,
-        r.goodness.reduced_chi2,
-        r.evaluations,
-        r.stop_reason.name()
-    )?;
-    writeln!(
-        out,
-        "static levels: Fs+ {:+.4} N, Fs- {:+.4} N, alpha {} m/s",
-        m.fs_plus_n(),
-        m.fs_minus_n(),
-        m.alpha_mps()
-    )?;
-    for p in &r.parameters {
-        writeln!(
-            out,
-            "  {:20} {:+.5}  95% [{:+.5}, {:+.5}]{}",
-            p.name,
-            p.value,
-            p.lower,
-            p.upper,
-            if p.identifiable {
-                String::new()
-            } else {
-                format!("  NOT IDENTIFIABLE: {}", p.note.clone().unwrap_or_default())
-            }
-        )?;
-    }
-    let c = &id.compensation;
-    writeln!(
-        out,
-        "compensation: F~s+ {:+.4} N, F~s- {:+.4} N, eps {:.5} m, x~L {:+.5} m, x~H {:+.5} m",
-        c.fs_plus_n, c.fs_minus_n, c.eps_m, c.x_low_m, c.x_high_m
-    )?;
-    let v = &id.verification;
-    writeln!(
-        out,
-        "verification: {} over {} runs (worst final error {:.5} m, worst settling {})",
-        if v.all_converged {
-            "converged"
-        } else {
-            "NOT converged"
-        },
-        v.compensated.len(),
-        v.worst_final_error_m,
-        v.worst_settling_time_s
-            .map_or("-".to_string(), |t| format!("{t:.2} s"))
-    )?;
-    writeln!(
-        out,
-        "PD alone rests in [{:+.5}, {:+.5}] m",
-        v.pd_alone.x_low_m, v.pd_alone.x_high_m
-    )?;
-    if let Some(p) = &v.pid {
-        writeln!(
-            out,
-            "PID: worst limit cycle {}",
-            p.worst_peak_to_peak_m
-                .map_or("none".into(), |a| format!("{a:.5} m peak to peak"))
-        )?;
-    }
-    for c in &r.candidates {
-        writeln!(
-            out,
-            "candidate {:12} aic {:10.2} cost {:10.2}",
-            c.family.name(),
-            c.aic,
-            c.cost
-        )?;
-    }
-    for n in &r.notes {
-        writeln!(out, "note: {n}")?;
-    }
-    Ok(())
-}
-
 /// Arguments of `simulate`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct SimulateArgs {
@@ -294,6 +151,9 @@ pub struct LimitCycleArgs {
     pub points: usize,
     #[arg(long)]
     pub json: bool,
+    /// Write the iteration map's figure into DIR (iteration-map.svg).
+    #[arg(long, value_name = "DIR")]
+    pub plot: Option<PathBuf>,
 }
 
 pub fn run_limit_cycle(args: &LimitCycleArgs, out: &mut dyn Write) -> anyhow::Result<()> {
@@ -306,6 +166,15 @@ pub fn run_limit_cycle(args: &LimitCycleArgs, out: &mut dyn Write) -> anyhow::Re
         ..MapOptions::default()
     };
     let p = predict(&model, &exp, &opts).map_err(|e| anyhow!("{}: {e}", args.meta.display()))?;
+    if let Some(dir) = &args.plot {
+        super::write_plots(
+            dir,
+            [(
+                crate::plot::ITERATION_MAP.name,
+                crate::plot::iteration_map::figure(&p),
+            )],
+        )?;
+    }
     if args.json {
         let doc = json!({
             "map": p.map.iter().map(|(a, b)| [a, b]).collect::<Vec<_>>(),

@@ -21,6 +21,9 @@ pub struct StaticFrictionArgs {
     /// instead of the summary table.
     #[arg(long)]
     pub json: bool,
+    /// Write the figure of the levels per gain into DIR (static-levels.svg).
+    #[arg(long, value_name = "DIR")]
+    pub plot: Option<std::path::PathBuf>,
 }
 
 /// Reads `args.file`, estimates `Fs+`/`Fs-` with the default settings and
@@ -32,6 +35,15 @@ pub fn run(args: &StaticFrictionArgs, out: &mut dyn Write) -> anyhow::Result<()>
     let rows = parse_sticking_limits_csv(&text).map_err(|e| anyhow!("{path}: {e}"))?;
     let est = estimate(&rows, &EstimateOptions::default())
         .map_err(|e| anyhow!("{path}: {}", WireError::from(e)))?;
+    if let Some(dir) = &args.plot {
+        super::write_plots(
+            dir,
+            [(
+                crate::plot::STATIC_LEVELS.name,
+                crate::plot::static_levels::figure(&rows, &est),
+            )],
+        )?;
+    }
     if args.json {
         serde_json::to_writer_pretty(&mut *out, &StaticFrictionDto::from(&est))?;
         writeln!(out)?;
@@ -185,6 +197,7 @@ mod tests {
             &StaticFrictionArgs {
                 file: f.0.clone(),
                 json,
+                plot: None,
             },
             &mut out,
         )?;
@@ -262,6 +275,7 @@ mod tests {
             &StaticFrictionArgs {
                 file: "/nonexistent/x.csv".into(),
                 json: false,
+                plot: None,
             },
             &mut Vec::new(),
         )

@@ -12,8 +12,10 @@ use plotters::prelude::*;
 use super::style::{self, extent, fmt_tick, padded};
 use super::{err, svg, PlotError};
 
-/// Velocities sampled per direction.
-const POINTS: usize = 240;
+/// Velocities sampled per direction: few enough that each segment spans
+/// several pixels (plotters rounds to whole pixels, and a dense gentle
+/// slope would come out as a staircase).
+const POINTS: usize = 48;
 
 /// A measured slip: mean velocity (m/s) and mean force (N).
 pub type SlipPoint = (f64, f64);
@@ -36,7 +38,7 @@ pub fn figure(
         (0..=POINTS)
             .map(|i| {
                 // Denser near breakaway, where exponential curves bend.
-                let f = (i as f64 / POINTS as f64).powi(2);
+                let f = (i as f64 / POINTS as f64).powf(1.5);
                 sign * (alpha + f * (v_max - alpha))
             })
             .collect()

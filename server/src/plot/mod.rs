@@ -122,6 +122,23 @@ pub struct FitFigures {
 }
 
 impl FitFigures {
+    /// A fresh fit's figures (the CLI: the report is at hand, with its
+    /// edge models).
+    pub fn from_identification(
+        id: &crate::pipeline::Identification,
+        trace: Trace,
+        experiment: Experiment,
+    ) -> Self {
+        FitFigures {
+            trace,
+            experiment,
+            model: id.report.model,
+            edges: id.report.edge_models(),
+            levels: (id.compensation.fs_plus_n, id.compensation.fs_minus_n),
+            sticking: None,
+        }
+    }
+
     /// The figures this fit has, in the order a report shows them.
     pub fn available(&self) -> Vec<PlotInfo> {
         let mut v = vec![TRACE, FRICTION];

@@ -136,7 +136,7 @@ pub fn figure(r: &Runs) -> Result<String, PlotError> {
                 style::line(colour, 2),
             ))
             .map_err(err)?
-            .label(format!("{name} (ends at x = {fin:.4} m)"))
+            .label(format!("{name} (ends at x = {} m)", fmt_tick(&fin)))
             .legend(style::legend_line(colour, 2));
         }
         cx.configure_series_labels()
