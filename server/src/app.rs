@@ -43,6 +43,7 @@ pub fn router(state: AppState) -> Router {
         .merge(crate::http::traces::router())
         .merge(crate::http::fits::router())
         .merge(crate::http::models::router())
+        .merge(crate::http::plots::router())
         .merge(crate::http::ops::router())
         .merge(crate::openapi::router())
         .fallback(|| async {

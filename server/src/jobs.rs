@@ -202,7 +202,7 @@ fn progress_from(p: &FitProgressUpdate) -> Progress {
 }
 
 /// Loads the stored inputs of a fit; the error is the fit's failure reason.
-async fn load_inputs(store: &DynStore, fit: &Fit) -> Result<FitInputs, String> {
+pub(crate) async fn load_inputs(store: &DynStore, fit: &Fit) -> Result<FitInputs, String> {
     let trace = store
         .get_dataset(&fit.lab_id, &fit.trace_id)
         .await

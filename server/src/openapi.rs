@@ -38,6 +38,7 @@ impl Modify for BearerAuth {
         http::traces::upload, http::traces::get_one, http::traces::evaluate,
         http::fits::create_fit, http::fits::get_fit, http::fits::fit_events, http::fits::cancel_fit,
         http::models::get_model, http::models::rig_models,
+        http::plots::list_plots, http::plots::get_plot, http::plots::get_report, http::plots::sticking_limits_plot,
         http::ops::healthz, http::ops::readyz, http::ops::metrics, serve_document,
     ),
     components(schemas(
@@ -48,6 +49,7 @@ impl Modify for BearerAuth {
         http::fits::FitCreate, http::fits::FitOptions, http::fits::FitEvent, http::fits::FitView, http::fits::FitProgressView, http::fits::EffectiveOptions,
         http::models::ModelView, http::models::ModelSummary, http::models::RigModels,
         http::ops::Health, http::ops::Ready,
+        http::plots::PlotList, http::plots::PlotLink,
     )),
     modifiers(&BearerAuth),
     tags(

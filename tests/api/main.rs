@@ -11,4 +11,5 @@ mod evaluate;
 mod hardening;
 mod idempotency;
 mod jobs;
+mod plots;
 mod walkthrough;

@@ -2,6 +2,7 @@
 //! binary, as a lab's script would.
 
 mod general;
+mod plots;
 mod static_friction;
 
 use std::path::PathBuf;

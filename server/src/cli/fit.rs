@@ -90,7 +90,11 @@ pub fn run_fit(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<()> {
     let on_progress = |p: &FitProgress| {
         if let Some(b) = &bar {
             b.set_position(p.evaluations.min(args.max_evaluations));
-            b.set_message(format!("{} (best cost {:.4})", p.family.name(), p.best_cost));
+            b.set_message(format!(
+                "{} (best cost {:.4})",
+                p.family.name(),
+                p.best_cost
+            ));
         }
     };
     let control = FitControl {
@@ -124,7 +128,13 @@ pub fn run_fit(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<()> {
             super::write_plots(dir, plots.into_iter().filter_map(|(n, r)| Some((n, r?))))?;
         }
         if let Some(file) = &args.report {
-            write_report(args, &id, &figures, sticking_text.as_ref().map(|s| &s.0), file)?;
+            write_report(
+                args,
+                &id,
+                &figures,
+                sticking_text.as_ref().map(|s| &s.0),
+                file,
+            )?;
         }
     }
     if args.json {
@@ -144,7 +154,11 @@ fn write_report(
 ) -> anyhow::Result<()> {
     let name = |p: &Path| p.display().to_string();
     let mut inputs = vec![
-        InputFile::new("trace", &name(&args.trace), super::read_file(&args.trace)?.as_bytes()),
+        InputFile::new(
+            "trace",
+            &name(&args.trace),
+            super::read_file(&args.trace)?.as_bytes(),
+        ),
         InputFile::new(
             "experiment metadata",
             &name(&args.meta),
@@ -246,4 +260,3 @@ fn write_summary(id: &Identification, out: &mut dyn Write) -> anyhow::Result<()>
     }
     Ok(())
 }
-

@@ -148,7 +148,7 @@ pub fn fit_view(f: &Fit, result: Option<FitResultDto>) -> FitView {
     }
 }
 
-async fn load_fit(state: &AppState, lab: &str, id: &str) -> Result<Fit, ApiError> {
+pub(crate) async fn load_fit(state: &AppState, lab: &str, id: &str) -> Result<Fit, ApiError> {
     state
         .store
         .get_fit(lab, id)

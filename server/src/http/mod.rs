@@ -5,6 +5,7 @@
 pub mod fits;
 pub mod models;
 pub mod ops;
+pub mod plots;
 pub mod rigs;
 pub mod sticking_limits;
 pub mod traces;

@@ -138,7 +138,12 @@ fn summary(h: &mut String, d: &FitResultDto) {
          <dt>Verification</dt><dd>the compensated controller {verdict}</dd>\
          <dt>Trace</dt><dd>{} rows over {}; motion: {}</dd></dl></section>",
         text(family_name(d.model.family)),
-        text(&serde_json::to_value(d.static_levels).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default()),
+        text(
+            &serde_json::to_value(d.static_levels)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_owned))
+                .unwrap_or_default()
+        ),
         num(c.fs_plus_n, "N"),
         num(c.fs_minus_n, "N"),
         d.analysis.rows,
@@ -284,11 +289,7 @@ fn verification(h: &mut String, d: &FitResultDto) {
 fn figures(h: &mut String, f: &FitFigures) {
     h.push_str("<section id=\"figures\"><h2>Figures</h2>");
     for PlotInfo { name, title } in f.available() {
-        let _ = write!(
-            h,
-            "<figure id=\"plot-{}\" class=\"plot\">",
-            attr(name)
-        );
+        let _ = write!(h, "<figure id=\"plot-{}\" class=\"plot\">", attr(name));
         match f.render(name) {
             Some(Ok(svg)) => h.push_str(&svg),
             Some(Err(e)) => {

@@ -16,7 +16,16 @@ fn a_report_has_every_part_and_escapes_its_inputs() {
         cancel: &cancel,
         progress: &|_| {},
     };
-    let id = identify_rig(&trace, &exp, None, FamilyChoice::One(identify::friction::Family::Stiction), 0, 300, &control).unwrap();
+    let id = identify_rig(
+        &trace,
+        &exp,
+        None,
+        FamilyChoice::One(identify::friction::Family::Stiction),
+        0,
+        300,
+        &control,
+    )
+    .unwrap();
     let doc = id.document(0);
     let figures = FitFigures::from_identification(&id, trace, exp);
     let html = render(&ReportInput {
@@ -24,7 +33,11 @@ fn a_report_has_every_part_and_escapes_its_inputs() {
         result: &doc,
         figures: &figures,
         inputs: vec![
-            InputFile::new("trace", "<script>alert(1)</script>.csv", trace_csv.as_bytes()),
+            InputFile::new(
+                "trace",
+                "<script>alert(1)</script>.csv",
+                trace_csv.as_bytes(),
+            ),
             InputFile::new("experiment metadata", "meta.json", meta.as_bytes()),
         ],
         fitted_at: Some("2026-12-15T00:00:00Z".into()),

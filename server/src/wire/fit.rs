@@ -374,3 +374,107 @@ impl FitResultDto {
         }
     }
 }
+
+impl FitResultDto {
+    /// The models at the ends of the parameter intervals, from the stored
+    /// document: what `FitReport::edge_models` gives at fit time (each
+    /// identifiable parameter moved to either end of its interval, the others
+    /// at their best values). The fit's parameters are fractions of the
+    /// static level (`f0 = f0_frac·Fs`, `df = drop_frac·f0`), so moving a
+    /// static level carries its curve's `f0` and `df` along, and moving `f0`
+    /// carries `df`. Models that the validated constructors refuse are left
+    /// out.
+    pub fn edge_models(&self) -> Vec<(String, identify::friction::FrictionModel)> {
+        let mut out = Vec::new();
+        for (name, u) in &self.uncertainty.0 {
+            if !u.identifiable {
+                continue;
+            }
+            for (label, v) in [("lower", u.lower), ("upper", u.upper)] {
+                let mut m = self.model.clone();
+                let scale = |c: &mut super::model::SlipCurveDto, r: f64| {
+                    c.f0_n *= r;
+                    c.df_n *= r;
+                };
+                let ratio = |old: f64| if old != 0.0 { v / old } else { 1.0 };
+                match name.as_str() {
+                    "fs_plus_n" => {
+                        scale(&mut m.slip_plus, ratio(m.fs_plus_n));
+                        m.fs_plus_n = v;
+                    }
+                    "fs_minus_n" => {
+                        scale(&mut m.slip_minus, ratio(m.fs_minus_n));
+                        m.fs_minus_n = v;
+                    }
+                    "slip_plus.f0_n" => {
+                        let r = ratio(m.slip_plus.f0_n);
+                        scale(&mut m.slip_plus, r);
+                    }
+                    "slip_minus.f0_n" => {
+                        let r = ratio(m.slip_minus.f0_n);
+                        scale(&mut m.slip_minus, r);
+                    }
+                    "slip_plus.df_n" => m.slip_plus.df_n = v,
+                    "slip_minus.df_n" => m.slip_minus.df_n = v,
+                    "slip_plus.v0_mps" => m.slip_plus.v0_mps = v,
+                    "slip_minus.v0_mps" => m.slip_minus.v0_mps = v,
+                    "slip_plus.b_nspm" => m.slip_plus.b_nspm = v,
+                    "slip_minus.b_nspm" => m.slip_minus.b_nspm = v,
+                    _ => continue,
+                }
+                if let Ok(model) = identify::friction::FrictionModel::try_from(&m) {
+                    out.push((format!("{name} at {label} ({v:.4})"), model));
+                }
+            }
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod edge_tests {
+    use super::*;
+    use crate::pipeline::{identify_rig, parse_trace};
+    use identify::fit::{FamilyChoice, FitControl};
+
+    /// The stored document gives the fit's own edge models back.
+    #[test]
+    fn edge_models_from_the_document_are_the_fits() {
+        let trace = parse_trace(
+            include_str!("../../../examples/trace-rig-8hz.csv"),
+            usize::MAX,
+        )
+        .unwrap();
+        let exp =
+            super::super::parse_experiment_json(include_str!("../../../examples/meta-rig.json"))
+                .unwrap();
+        let cancel = std::sync::atomic::AtomicBool::new(false);
+        let control = FitControl {
+            cancel: &cancel,
+            progress: &|_| {},
+        };
+        let id = identify_rig(&trace, &exp, None, FamilyChoice::Auto, 0, 400, &control).unwrap();
+        let mut fit = id.report.edge_models();
+        let mut doc = id.document(0).edge_models();
+        fit.sort_by(|a, b| a.0.cmp(&b.0));
+        doc.sort_by(|a, b| a.0.cmp(&b.0));
+        assert_eq!(fit.len(), doc.len());
+        for ((na, a), (nb, b)) in fit.iter().zip(&doc) {
+            assert_eq!(na, nb);
+            for p in [
+                "fs_plus_n",
+                "fs_minus_n",
+                "slip_plus.f0_n",
+                "slip_minus.f0_n",
+                "slip_plus.df_n",
+                "slip_minus.b_nspm",
+            ] {
+                let (x, y) = (a.parameter(p).unwrap(), b.parameter(p).unwrap());
+                assert!(
+                    (x - y).abs() <= 1e-9 * x.abs().max(1.0),
+                    "{na}: {p} {x} vs {y}"
+                );
+            }
+        }
+    }
+}
