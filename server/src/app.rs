@@ -44,6 +44,7 @@ pub fn router(state: AppState) -> Router {
         .merge(crate::http::fits::router())
         .merge(crate::http::models::router())
         .merge(crate::http::plots::router())
+        .merge(crate::http::web::router())
         .merge(crate::http::ops::router())
         .merge(crate::openapi::router())
         .fallback(|| async {

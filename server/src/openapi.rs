@@ -33,7 +33,7 @@ impl Modify for BearerAuth {
         description = "Identify a rig's stick-slip friction model and the levels of its friction compensator from a PD sticking-limit table and a PID limit-cycle trace.\n\nEvery error is an RFC 9457 `application/problem+json` document. Every rig, dataset, fit and model belongs to the lab of the bearer token; another lab's ids answer 404. Uploads are stored verbatim before anything is derived from them. `Idempotency-Key` on uploads and fit creation makes retries safe.",
     ),
     paths(
-        http::rigs::create_rig, http::rigs::list_rigs, http::rigs::get_rig,
+        http::rigs::create_rig, http::rigs::list_rigs, http::rigs::get_rig, http::rigs::list_uploads,
         http::sticking_limits::upload, http::sticking_limits::get_one,
         http::traces::upload, http::traces::get_one, http::traces::evaluate,
         http::fits::create_fit, http::fits::get_fit, http::fits::fit_events, http::fits::cancel_fit,
@@ -43,7 +43,7 @@ impl Modify for BearerAuth {
     ),
     components(schemas(
         crate::error::Problem, crate::error::FieldError,
-        crate::wire::rig::RigCreate, crate::wire::rig::RigView, crate::wire::rig::RigList,
+        crate::wire::rig::RigCreate, crate::wire::rig::RigView, crate::wire::rig::RigList, http::rigs::UploadList, http::rigs::UploadSummary,
         http::sticking_limits::StickingLimitsUploaded, http::traces::TraceUploaded,
         crate::wire::evaluation::EvaluationDto,
         http::fits::FitCreate, http::fits::FitOptions, http::fits::FitEvent, http::fits::FitView, http::fits::FitProgressView, http::fits::EffectiveOptions,

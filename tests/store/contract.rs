@@ -191,6 +191,21 @@ pub async fn dataset_with_result_in_one_call(s: DynStore) {
     assert!(got.derived.is_none());
     assert_eq!(got.error.as_deref(), Some("{\"status\":422}"));
 
+    // The rig's uploads, without their bodies, this lab's only.
+    let list = s.list_datasets_for_rig(&l, &r).await.unwrap();
+    assert_eq!(list.len(), 2);
+    assert!(list
+        .iter()
+        .all(|x| x.bytes == raw.len() as i64 && x.kind == "trace"));
+    let rejected = list.iter().find(|x| x.id == bad.id).unwrap();
+    assert_eq!(rejected.error.as_deref(), Some("{\"status\":422}"));
+    assert!(list.iter().find(|x| x.id == d.id).unwrap().error.is_none());
+    assert!(s
+        .list_datasets_for_rig(&other, &r)
+        .await
+        .unwrap()
+        .is_empty());
+
     // The same id again fails and leaves the first upload and its result as they were.
     let again = NewDataset {
         raw_body: b"other".to_vec(),

@@ -9,6 +9,7 @@ pub mod plots;
 pub mod rigs;
 pub mod sticking_limits;
 pub mod traces;
+pub mod web;
 
 use std::sync::Arc;
 

@@ -5,6 +5,7 @@ use axum::http::HeaderMap;
 use axum::response::Response;
 use axum::routing::get;
 use axum::{Json, Router};
+use utoipa::ToSchema;
 
 use super::{idempotent, known_rig, lab_rig, rfc3339, wire_field_error, ApiJson, Stored};
 use crate::auth::AuthLab;
@@ -17,6 +18,7 @@ pub fn router() -> Router<AppState> {
     Router::new()
         .route("/v1/rigs", get(list_rigs).post(create_rig))
         .route("/v1/rigs/{id}", get(get_rig))
+        .route("/v1/rigs/{id}/uploads", get(list_uploads))
 }
 
 pub fn rig_view(r: &KnownRig) -> RigView {
@@ -134,4 +136,66 @@ pub async fn get_rig(
 ) -> Result<Json<RigView>, ApiError> {
     let rig = lab_rig(&state, &auth.lab_id, &id).await?;
     Ok(Json(rig_view(&rig)))
+}
+
+/// One stored upload of a rig.
+#[derive(Debug, Clone, serde::Serialize, ToSchema)]
+pub struct UploadSummary {
+    pub id: String,
+    /// `sticking_limits` or `trace`.
+    pub kind: String,
+    pub created_at: String,
+    /// Size of the body as uploaded.
+    pub bytes: i64,
+    /// The upload was stored but rejected (its `GET` gives the problem).
+    pub rejected: bool,
+    /// `GET` it for the stored result.
+    pub href: String,
+}
+
+/// A rig's uploads, oldest first.
+#[derive(Debug, Clone, serde::Serialize, ToSchema)]
+pub struct UploadList {
+    pub rig_id: String,
+    pub uploads: Vec<UploadSummary>,
+}
+
+#[utoipa::path(
+    get, path = "/v1/rigs/{id}/uploads", tag = "uploads",
+    params(("id" = String, Path, description = "Rig id")),
+    responses(
+        (status = 200, description = "The rig's uploads, oldest first, without their bodies", body = UploadList),
+        (status = 401, description = "Missing or bad token", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "No such rig in this lab", body = Problem, content_type = "application/problem+json"),
+    ),
+    security(("bearer" = []))
+)]
+pub async fn list_uploads(
+    State(state): State<AppState>,
+    auth: AuthLab,
+    Path(id): Path<String>,
+) -> Result<Json<UploadList>, ApiError> {
+    let rig = lab_rig(&state, &auth.lab_id, &id).await?;
+    let list = state
+        .store
+        .list_datasets_for_rig(&auth.lab_id, &rig.id)
+        .await?;
+    let uploads = list
+        .into_iter()
+        .map(|d| UploadSummary {
+            href: match d.kind.as_str() {
+                "sticking_limits" => format!("/v1/rigs/{}/sticking-limits/{}", rig.id, d.id),
+                _ => format!("/v1/rigs/{}/traces/{}", rig.id, d.id),
+            },
+            rejected: d.error.is_some(),
+            created_at: rfc3339(d.created_at_ms),
+            bytes: d.bytes,
+            kind: d.kind,
+            id: d.id,
+        })
+        .collect();
+    Ok(Json(UploadList {
+        rig_id: rig.id.clone(),
+        uploads,
+    }))
 }

@@ -110,6 +110,17 @@ pub struct Dataset {
     pub created_at_ms: i64,
 }
 
+/// A stored upload without its body: what a rig's upload list shows.
+#[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
+pub struct DatasetSummary {
+    pub id: String,
+    pub kind: String,
+    pub created_at_ms: i64,
+    pub bytes: i64,
+    /// Why the upload was rejected, if it was.
+    pub error: Option<String>,
+}
+
 /// Where a fit job is: queued, running, then succeeded, failed or cancelled.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
@@ -311,6 +322,12 @@ pub trait Store: Send + Sync + 'static {
         error: Option<&str>,
     ) -> StoreResult<()>;
     async fn get_dataset(&self, lab_id: &str, id: &str) -> StoreResult<Option<Dataset>>;
+    /// A rig's uploads, oldest first, without their bodies.
+    async fn list_datasets_for_rig(
+        &self,
+        lab_id: &str,
+        rig_id: &str,
+    ) -> StoreResult<Vec<DatasetSummary>>;
 
     async fn insert_fit(&self, f: &NewFit) -> StoreResult<()>;
     async fn get_fit(&self, lab_id: &str, id: &str) -> StoreResult<Option<Fit>>;

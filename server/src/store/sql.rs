@@ -171,6 +171,18 @@ macro_rules! impl_store {
                 .await
             }
 
+            async fn list_datasets_for_rig(&self, lab_id: &str, rig_id: &str) -> $crate::store::StoreResult<Vec<$crate::store::DatasetSummary>> {
+                sqlx::query_as(
+                    "SELECT d.id, d.kind, d.created_at_ms, CAST(LENGTH(d.raw_body) AS BIGINT) AS bytes, r.error \
+                     FROM datasets d LEFT JOIN dataset_results r ON r.dataset_id = d.id \
+                     WHERE d.rig_id = $1 AND d.lab_id = $2 ORDER BY d.created_at_ms, d.id",
+                )
+                .bind(rig_id)
+                .bind(lab_id)
+                .fetch_all(&self.read)
+                .await
+            }
+
             async fn insert_fit(&self, f: &$crate::store::NewFit) -> $crate::store::StoreResult<()> {
                 sqlx::query(
                     "INSERT INTO fits (id, lab_id, rig_id, trace_id, sticking_limits_id, family, seed, max_evaluations, \
