@@ -200,9 +200,10 @@ test("a lab engineer identifies a rig's friction from the page", { timeout: 2400
     for (const l of labels) assert.ok(text.includes(l), `${name} lacks “${l}”`);
   }
   assert.match(await frame.locator("#inputs").textContent(), /[0-9a-f]{64}/);
-  await shot(page, "07-report");
-  await frame.locator("#plot-trace").scrollIntoViewIfNeeded();
-  await page.screenshot({ path: join(shots, "08-report-figures.png") });
+  await page.screenshot({ path: join(shots, "07-report.png") });
+  for (const name of Object.keys(expected)) {
+    await frame.locator(`#plot-${name}`).screenshot({ path: join(shots, `08-report-${name}.png`) });
+  }
   await page.click("#report-close");
 
   assert.deepEqual(errors, [], "no script errors");

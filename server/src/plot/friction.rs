@@ -114,8 +114,16 @@ pub fn figure(
                     .draw_series(std::iter::once(Polygon::new(poly, style::BAND.filled())))
                     .map_err(err)?;
                 if i == 0 {
-                    s.label("span over the parameter intervals")
-                        .legend(style::legend_area(style::BAND));
+                    // Often narrower than the line: the label says how wide.
+                    let widest = bands
+                        .iter()
+                        .flatten()
+                        .map(|p| p.2 - p.1)
+                        .fold(0.0, f64::max);
+                    s.label(format!(
+                        "span over the parameter intervals (at most {widest:.3} N wide)"
+                    ))
+                    .legend(style::legend_area(style::BAND));
                 }
             }
             // The static levels' own spans, as bars at v = 0.

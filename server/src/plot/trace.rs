@@ -35,13 +35,14 @@ pub fn figure(
             .map(|p| p.1)
             .chain(sims.iter().flatten().map(|p| p.1)),
     );
-    let (xlo, xhi) = padded(xlo, xhi, 0.08);
+    // Headroom above the data for the legend, so it covers none of it.
+    let (xlo, xhi) = padded(xlo, xhi + 0.4 * (xhi - xlo), 0.05);
     let (ulo, uhi) = extent(
         us.iter()
             .map(|p| p.1)
             .chain([model.fs_plus_n(), model.fs_minus_n()]),
     );
-    let (ulo, uhi) = padded(ulo, uhi, 0.08);
+    let (ulo, uhi) = padded(ulo, uhi + 0.55 * (uhi - ulo), 0.05);
     let title = "Measured trace and the fitted model's simulation";
     svg(style::SIZE_TWO_PANELS, title, |root| {
         let root = root.titled(title, style::caption()).map_err(err)?;

@@ -82,7 +82,8 @@ pub fn figure(r: &Runs) -> Result<String, PlotError> {
     ]));
     let (xlo, xhi) = padded(xlo, xhi, 0.06);
     let (ulo, uhi) = extent(series.iter().flat_map(|s| s.2.u_n.iter().copied()));
-    let (ulo, uhi) = padded(ulo, uhi, 0.06);
+    // Headroom above the force traces for the legend.
+    let (ulo, uhi) = padded(ulo, uhi + 0.35 * (uhi - ulo), 0.06);
     let title = format!(
         "Verification on the identified model, from rest at x0 = {} m",
         fmt_tick(&r.x0_m)

@@ -147,7 +147,7 @@ fn summary(h: &mut String, d: &FitResultDto) {
         num(c.fs_plus_n, "N"),
         num(c.fs_minus_n, "N"),
         d.analysis.rows,
-        num(d.analysis.duration_s, "s"),
+        format!("{:.1} s", d.analysis.duration_s),
         text(&motion),
     );
 }
@@ -184,6 +184,13 @@ fn model(h: &mut String, d: &FitResultDto) {
                         .unwrap_or_default()
                 ),
             ),
+            None if name.starts_with("fs_") && d.static_friction.is_some() => {
+                ("fixed from the sticking limits".into(), "–".into())
+            }
+            None if value == 0.0 && (name.ends_with(".df_n") || name.ends_with(".v0_mps")) => {
+                // Not a parameter of this family (coulomb, stiction): no row.
+                continue;
+            }
             None => ("fixed".into(), "–".into()),
         };
         let _ = write!(
@@ -205,7 +212,10 @@ fn model(h: &mut String, d: &FitResultDto) {
         num(g.rms_stick_position_m, "m"),
         num(g.rms_breakaway_n, "N"),
         d.evaluations,
-        text(&serde_json::to_value(d.stop_reason).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default().replace('_', " ")),
+        match d.stop_reason {
+            crate::wire::fit::StopReasonDto::Converged => "the search converged",
+            crate::wire::fit::StopReasonDto::MaxEvaluations => "stopped by the evaluation budget",
+        },
     );
 }
 

@@ -41,9 +41,12 @@ function showProblem(box, err, csvText) {
   const head = document.createElement("p");
   head.className = "bad";
   head.setAttribute("role", "alert");
-  head.textContent = p.detail || p.title;
-  box.append(head);
   const errors = p.errors || [];
+  // With a list of errors the detail only repeats the first of them.
+  head.textContent = errors.length
+    ? `Not accepted: ${errors.length} problem${errors.length === 1 ? "" : "s"} in the file.`
+    : p.detail || p.title;
+  box.append(head);
   if (errors.length) {
     const ul = document.createElement("ul");
     for (const e of errors) {
@@ -205,11 +208,15 @@ async function loadUploads() {
     const prev = s.value;
     s.querySelectorAll("option[data-upload]").forEach((o) => o.remove());
     for (const u of [...list.uploads].reverse().filter((u) => u.kind === kind && !u.rejected)) {
-      const o = new Option(`${kindName[kind]} of ${new Date(u.created_at).toLocaleString()} (${u.id.slice(0, 8)})`, u.id);
+      const when = new Date(u.created_at).toLocaleString([], { dateStyle: "short", timeStyle: "medium" });
+      const o = new Option(`${when} · ${u.id.slice(0, 8)}`, u.id);
       o.dataset.upload = "1";
       s.append(o);
     }
     if (keep && prev) s.value = prev;
+    const none = s.querySelector("option[data-none]");
+    if (none) none.hidden = s.options.length > 1;
+    if (none && s.options.length > 1 && s.value === "") s.selectedIndex = 1;
   };
   fill("#fit-trace", "trace", true);
   fill("#fit-limits", "sticking_limits", true);
@@ -298,7 +305,7 @@ function showFit(fit) {
   const max = (fit.options && fit.options.max_evaluations) || 1;
   $("#live-progress").max = max;
   $("#live-progress").value = Math.min(p.evaluations || 0, max);
-  const bits = [`${p.evaluations || 0} of at most ${max} evaluations`, `${(p.elapsed_s || 0).toFixed(1)} s`];
+  const bits = [`${p.evaluations || 0} evaluations (budget ${max})`, `${(p.elapsed_s || 0).toFixed(1)} s`];
   if (p.phase) bits.unshift(p.phase);
   if (p.best_cost != null) bits.push(`best cost ${p.best_cost.toPrecision(5)}`);
   if (fit.failure_reason) bits.push(fit.failure_reason);
@@ -398,10 +405,10 @@ function drawDrift(models) {
   if (models.length === 0) return;
   const W = 720, H = 260, L = 64, R = 150, T = 16, B = 40;
   const series = [
-    { name: "Fs+", cls: "plus", get: (m) => m.model.fs_plus_n },
-    { name: "Fo+", cls: "plus dashed", get: (m) => m.model.slip_plus.f0_n },
-    { name: "Fs−", cls: "minus", get: (m) => m.model.fs_minus_n },
-    { name: "Fo−", cls: "minus dashed", get: (m) => m.model.slip_minus.f0_n },
+    { name: "Fs+ static", cls: "plus", get: (m) => m.model.fs_plus_n },
+    { name: "Fo+ slipping", cls: "plus dashed", get: (m) => m.model.slip_plus.f0_n },
+    { name: "Fs− static", cls: "minus", get: (m) => m.model.fs_minus_n },
+    { name: "Fo− slipping", cls: "minus dashed", get: (m) => m.model.slip_minus.f0_n },
   ];
   const ts = models.map((m) => Date.parse(m.created_at));
   let t0 = Math.min(...ts), t1 = Math.max(...ts);
