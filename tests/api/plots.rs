@@ -27,6 +27,44 @@ async fn plots_of_a_fit(db: Db) {
     let sl_id = sl["id"].as_str().unwrap();
     let tr = api.upload_trace(&rig, &synthetic_trace(30.0, 50.0)).await;
 
+    // The rig's uploads, oldest first, without bodies; another lab's rig is
+    // as unknown as a random id.
+    let ups: Value = api
+        .get(&format!("/v1/rigs/{rig}/uploads"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let kinds: Vec<&str> = ups["uploads"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|u| u["kind"].as_str().unwrap())
+        .collect();
+    assert_eq!(kinds, ["sticking_limits", "trace"]);
+    assert_eq!(
+        ups["uploads"][0]["href"],
+        format!("/v1/rigs/{rig}/sticking-limits/{sl_id}")
+    );
+    assert_eq!(ups["uploads"][1]["rejected"], false);
+    let a = problem(
+        other
+            .get(&format!("/v1/rigs/{rig}/uploads"))
+            .send()
+            .await
+            .unwrap(),
+        404,
+    )
+    .await;
+    let b = problem(
+        other.get("/v1/rigs/nope/uploads").send().await.unwrap(),
+        404,
+    )
+    .await;
+    assert_eq!(a["detail"], b["detail"]);
+
     // The sticking limits' figure, at once.
     let (s, ct, svg) = get_text(
         &api,
@@ -169,4 +207,34 @@ async fn plots_and_report_on_sqlite() {
 #[tokio::test]
 async fn plots_and_report_on_postgres() {
     plots_of_a_fit(Db::postgres().await).await;
+}
+
+/// The page and its assets: public, embedded, under their own CSP.
+#[tokio::test]
+async fn the_web_page_is_served() {
+    let db = Db::sqlite();
+    let server = Server::start(&db, &[]);
+    let http = client();
+    for (path, ct, needle) in [
+        (
+            "/",
+            "text/html; charset=utf-8",
+            "<script type=\"module\" src=\"/ui/app.js\">",
+        ),
+        ("/ui/app.js", "text/javascript; charset=utf-8", "/v1/rigs"),
+        ("/ui/app.css", "text/css; charset=utf-8", ".layout"),
+    ] {
+        let r = http.get(server.url(path)).send().await.unwrap();
+        assert_eq!(r.status(), 200, "{path}");
+        assert_eq!(r.headers()["content-type"], ct, "{path}");
+        let csp = r.headers()["content-security-policy"]
+            .to_str()
+            .unwrap()
+            .to_string();
+        assert!(
+            csp.contains("script-src 'self'") && !csp.contains("unsafe-eval"),
+            "{csp}"
+        );
+        assert!(r.text().await.unwrap().contains(needle), "{path}");
+    }
 }

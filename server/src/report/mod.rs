@@ -147,7 +147,7 @@ fn summary(h: &mut String, d: &FitResultDto) {
         num(c.fs_plus_n, "N"),
         num(c.fs_minus_n, "N"),
         d.analysis.rows,
-        format!("{:.1} s", d.analysis.duration_s),
+        format_args!("{:.1} s", d.analysis.duration_s),
         text(&motion),
     );
 }

@@ -433,7 +433,6 @@ impl FitResultDto {
 
 #[cfg(test)]
 mod edge_tests {
-    use super::*;
     use crate::pipeline::{identify_rig, parse_trace};
     use identify::fit::{FamilyChoice, FitControl};
 
