@@ -166,7 +166,7 @@ pub async fn list_plots(
     auth: AuthLab,
     Path(id): Path<String>,
 ) -> Result<Json<PlotList>, ApiError> {
-    let (f, r) = succeeded(&state, &auth.lab_id, &id).await?;
+    let (f, _) = succeeded(&state, &auth.lab_id, &id).await?;
     let mut names = vec![plot::TRACE, plot::FRICTION];
     if f.sticking_limits_id.is_some() {
         names.push(plot::STATIC_LEVELS);
@@ -174,7 +174,6 @@ pub async fn list_plots(
     // Every fit is of a PID trace (the fit takes no other), so every fit
     // has its iteration map.
     names.extend([plot::ITERATION_MAP, plot::VERIFICATION]);
-    let _ = r;
     Ok(Json(PlotList {
         plots: names
             .into_iter()
