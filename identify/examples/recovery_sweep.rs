@@ -16,7 +16,9 @@
 use std::sync::atomic::AtomicBool;
 
 use identify::controller::Experiment;
-use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, FitProgress, Objective, StaticLevels};
+use identify::fit::{
+    fit, FamilyChoice, FitControl, FitOptions, FitProgress, Objective, StaticLevels,
+};
 use identify::friction::{Direction, FrictionModel};
 use identify::simulate::{simulate, Record, SimOptions};
 use identify::synthetic::{rig_trace, LoggerOptions};

@@ -34,6 +34,11 @@ use crate::store::{now_ms, DynStore, Fit, FitStatus, NewModel, Progress};
 /// keep dying on it).
 pub const MAX_ATTEMPTS: i64 = 5;
 
+/// How long past its time budget a fit job may run before it is stopped
+/// and failed: the search has stopped itself by then; this covers a design
+/// and verification that overrun.
+const BACKSTOP_GRACE: Duration = Duration::from_secs(2);
+
 /// Why a running fit's cancel flag was set. The first reason given wins,
 /// and decides how the job ends.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -202,7 +207,7 @@ fn progress_from(p: &FitProgressUpdate) -> Progress {
 }
 
 /// Loads the stored inputs of a fit; the error is the fit's failure reason.
-async fn load_inputs(store: &DynStore, fit: &Fit) -> Result<FitInputs, String> {
+pub(crate) async fn load_inputs(store: &DynStore, fit: &Fit) -> Result<FitInputs, String> {
     let trace = store
         .get_dataset(&fit.lab_id, &fit.trace_id)
         .await
@@ -239,6 +244,10 @@ async fn load_inputs(store: &DynStore, fit: &Fit) -> Result<FitInputs, String> {
         family: fit.family.clone(),
         seed: fit.seed_u64(),
         max_evaluations: fit.max_evaluations.max(1) as u64,
+        // The search ends itself with its best model at 80 % of the job's
+        // budget, leaving the rest for the compensator's design and its
+        // verification; the job's own timer is the backstop.
+        time_budget_s: Some(0.8 * fit.time_budget_ms.max(1) as f64 / 1000.0),
     })
 }
 
@@ -338,8 +347,11 @@ async fn supervise(ctx: &WorkerContext, fit: &Fit, inputs: FitInputs) -> Run {
             .unwrap_or_else(|_| no_progress())
     };
 
-    let deadline =
-        tokio::time::Instant::now() + Duration::from_millis(fit.time_budget_ms.max(1) as u64);
+    // The search ends itself at 80 % of the budget with its best model
+    // (`load_inputs`); this timer is the backstop for what follows it.
+    let deadline = tokio::time::Instant::now()
+        + Duration::from_millis(fit.time_budget_ms.max(1) as u64)
+        + BACKSTOP_GRACE;
     let mut ticker = tokio::time::interval(ctx.heartbeat);
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut shutdown = ctx.shutdown.clone();

@@ -11,6 +11,8 @@ pub mod jobs;
 pub mod metrics;
 pub mod openapi;
 pub mod pipeline;
+pub mod plot;
+pub mod report;
 pub mod serve;
 pub mod state;
 pub mod store;

@@ -27,6 +27,9 @@ pub struct FitInputs {
     pub family: String,
     pub seed: u64,
     pub max_evaluations: u64,
+    /// The search's own time budget (s): it ends with the best model so
+    /// far when this is spent.
+    pub time_budget_s: Option<f64>,
 }
 
 pub struct FitProgressUpdate {
@@ -106,6 +109,7 @@ pub fn identify_rig(
     family: FamilyChoice,
     seed: u64,
     max_evaluations: u64,
+    time_budget_s: Option<f64>,
     control: &FitControl,
 ) -> Result<Identification, identify::Error> {
     let static_levels = match &sticking {
@@ -120,6 +124,7 @@ pub fn identify_rig(
         static_levels,
         seed,
         max_evaluations,
+        time_budget_s,
         ..FitOptions::default()
     };
     let report = fit::fit(trace, exp, &options, control)?;
@@ -228,6 +233,7 @@ pub fn run_fit(
         family,
         inputs.seed,
         inputs.max_evaluations,
+        inputs.time_budget_s,
         &control,
     ) {
         Ok(id) => Ok(id),
@@ -235,7 +241,8 @@ pub fn run_fit(
         Err(
             e @ (identify::Error::InvalidParameter { .. }
             | identify::Error::InvalidRow { .. }
-            | identify::Error::InsufficientData(_)),
+            | identify::Error::InsufficientData(_)
+            | identify::Error::BudgetTooSmall { .. }),
         ) => Err(FitFailure::Invalid(e.to_string())),
         Err(e) => Err(FitFailure::Failed(e.to_string())),
     }

@@ -57,7 +57,11 @@ pub fn fit_warnings(
             weak_family_choice(&aics),
             nothing_identifiable(&identifiable),
             budget_reached(
-                matches!(report.stop_reason, StopReason::MaxEvaluations),
+                match report.stop_reason {
+                    StopReason::MaxEvaluations => Some("evaluation"),
+                    StopReason::TimeBudget => Some("time"),
+                    StopReason::Converged => None,
+                },
                 report.evaluations,
             ),
         ]
@@ -119,12 +123,12 @@ fn nothing_identifiable(identifiable: &[bool]) -> Option<WarningDto> {
     })
 }
 
-fn budget_reached(reached: bool, evaluations: u64) -> Option<WarningDto> {
-    reached.then(|| {
+fn budget_reached(budget: Option<&str>, evaluations: u64) -> Option<WarningDto> {
+    budget.map(|budget| {
         WarningDto::new(
             WarningCode::EvaluationBudgetReached,
             format!(
-                "the search stopped on its evaluation budget after {evaluations} evaluations: \
+                "the search stopped on its {budget} budget after {evaluations} evaluations: \
                  this is the best model so far, not a converged one"
             ),
         )
@@ -235,8 +239,8 @@ mod tests {
         assert!(nothing_identifiable(&[]).is_none());
         assert!(nothing_identifiable(&[false, true]).is_none());
         assert!(nothing_identifiable(&[false, false]).is_some());
-        assert!(budget_reached(false, 10).is_none());
-        assert!(budget_reached(true, 10)
+        assert!(budget_reached(None, 10).is_none());
+        assert!(budget_reached(Some("evaluation"), 10)
             .unwrap()
             .message
             .contains("after 10 evaluations"));

@@ -79,7 +79,7 @@ async fn cancel_reaches_the_running_search_and_a_queued_fit() {
 }
 
 #[tokio::test]
-async fn a_fit_over_its_time_budget_fails_with_that_reason() {
+async fn a_fit_on_its_time_budget_ends_with_the_best_model_so_far() {
     let db = Db::sqlite();
     let server = Server::start(&db, &[]);
     let api = Api::new(&server, &token(&db, "lab"));
@@ -94,8 +94,11 @@ async fn a_fit_over_its_time_budget_fails_with_that_reason() {
             is_final,
         )
         .await;
-    assert_eq!(f["status"], "failed", "{f}");
-    assert_eq!(f["failure_reason"], "time budget exceeded");
+    // The search stops itself at 80 % of the budget with its best model,
+    // says so, and the compensation is designed from that model.
+    assert_eq!(f["status"], "succeeded", "{f}");
+    assert_eq!(f["result"]["stop_reason"], "time_budget", "{f}");
+    assert!(f["result"]["model"]["fs_plus_n"].is_number(), "{f}");
 }
 
 #[tokio::test]

@@ -12,4 +12,5 @@ mod first_hour;
 mod hardening;
 mod idempotency;
 mod jobs;
+mod plots;
 mod walkthrough;

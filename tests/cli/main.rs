@@ -3,6 +3,7 @@
 
 mod first_hour;
 mod general;
+mod plots;
 mod static_friction;
 
 use std::path::PathBuf;

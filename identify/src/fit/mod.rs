@@ -607,7 +607,11 @@ fn fit_family(
         );
         iterations += run.iterations;
         converged &= run.converged;
-        let (mut zd, c) = if run.cost < c { (run.z, run.cost) } else { (zd, c) };
+        let (mut zd, c) = if run.cost < c {
+            (run.z, run.cost)
+        } else {
+            (zd, c)
+        };
         if !budget.exhausted() {
             let (zp, cp, e) = uncertainty::polish(&res_d, &zd, 10);
             evals_dir += e;

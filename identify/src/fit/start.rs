@@ -103,7 +103,11 @@ pub(crate) fn starts(
     spend: &dyn Fn() -> bool,
 ) -> (Vec<Vec<f64>>, u64) {
     let fitted_fs = spec.params.iter().any(|p| matches!(p.kind, Kind::Fs(_)));
-    let offsets: &[f64] = if fitted_fs { &FS_OFFSETS } else { &FS_OFFSETS[..1] };
+    let offsets: &[f64] = if fitted_fs {
+        &FS_OFFSETS
+    } else {
+        &FS_OFFSETS[..1]
+    };
     let full: Vec<[f64; 5]> = grid(spec.family)
         .into_iter()
         .flat_map(|p| offsets.iter().map(move |&o| [p[0], p[1], p[2], p[3], o]))

@@ -189,7 +189,7 @@ async fn queued_view(state: &AppState, f: &Fit, result: Option<FitResultDto>) ->
     v
 }
 
-async fn load_fit(state: &AppState, lab: &str, id: &str) -> Result<Fit, ApiError> {
+pub(crate) async fn load_fit(state: &AppState, lab: &str, id: &str) -> Result<Fit, ApiError> {
     state
         .store
         .get_fit(lab, id)

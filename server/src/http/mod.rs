@@ -6,9 +6,11 @@ pub mod fits;
 pub mod lists;
 pub mod models;
 pub mod ops;
+pub mod plots;
 pub mod rigs;
 pub mod sticking_limits;
 pub mod traces;
+pub mod web;
 
 use std::sync::Arc;
 
