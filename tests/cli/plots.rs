@@ -38,8 +38,14 @@ fn fit_writes_its_figures_and_report() {
     ]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
-    // Not a terminal: no progress bar, only what was written.
-    assert!(stderr.lines().all(|l| l.starts_with("wrote ")), "{stderr}");
+    // Not a terminal: no progress bar, only what was written (and the
+    // warning that 400 evaluations stopped the search).
+    assert!(
+        stderr
+            .lines()
+            .all(|l| l.starts_with("wrote ") || l.starts_with("warning: ")),
+        "{stderr}"
+    );
     assert!(String::from_utf8_lossy(&out.stdout).starts_with("family: stiction"));
     assert!(svg(&dir, "trace").contains("model, simulated per slip"));
     assert!(svg(&dir, "friction").contains("sticking limit Fs+"));
@@ -114,8 +120,9 @@ fn the_progress_bar_shows_on_a_terminal_only() {
         );
         String::from_utf8_lossy(&out.stdout).to_string()
     };
+    // The bar's own text (the budget warning also says "evaluations").
     let shown = run("");
-    assert!(shown.contains("evaluations"), "{shown:?}");
+    assert!(shown.contains("/400 evaluations"), "{shown:?}");
     let quiet = run("--quiet");
-    assert!(!quiet.contains("evaluations"), "{quiet:?}");
+    assert!(!quiet.contains("/400 evaluations"), "{quiet:?}");
 }
