@@ -1,5 +1,6 @@
-//! One cost evaluation (a simulator run logged like the trace, its
-//! analysis and the feature misfit) and a whole `auto` fit of a 240 s rig trace logged at 100 Hz.
+//! One cost evaluation (every shot of the trace simulated from its measured
+//! start, aligned and compared with the log) and a whole `auto` fit of a
+//! 240 s rig trace logged at 100 Hz.
 use criterion::{criterion_group, criterion_main, Criterion};
 use identify::controller::*;
 use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, FitProgress, Objective};
@@ -28,8 +29,8 @@ fn benches(c: &mut Criterion) {
     };
     let trace = rig_trace(&truth, &rig(true), &log).unwrap();
     let exp = rig(false);
-    // One cost evaluation: simulate the window from the first measured
-    // plateau, log it like the trace, analyze it, compare the features.
+    // One cost evaluation: every shot simulated and aligned, every
+    // residual of the path and the readings.
     let objective = Objective::new(&trace, &exp).unwrap();
     c.bench_function("cost_evaluation_240s_100hz", |b| {
         b.iter(|| black_box(objective.chi2(black_box(&truth))))

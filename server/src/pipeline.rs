@@ -32,6 +32,17 @@ pub struct FitInputs {
     pub time_budget_s: Option<f64>,
 }
 
+/// What a fit searches for and with what budget.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Search {
+    pub family: FamilyChoice,
+    pub seed: u64,
+    /// A hard cap on simulator runs.
+    pub max_evaluations: u64,
+    /// The search's wall-clock budget (s); `None`: none.
+    pub time_budget_s: Option<f64>,
+}
+
 pub struct FitProgressUpdate {
     pub iterations: u64,
     pub evaluations: u64,
@@ -106,12 +117,15 @@ pub fn identify_rig(
     trace: &Trace,
     exp: &Experiment,
     sticking: Option<StaticFrictionEstimate>,
-    family: FamilyChoice,
-    seed: u64,
-    max_evaluations: u64,
-    time_budget_s: Option<f64>,
+    search: &Search,
     control: &FitControl,
 ) -> Result<Identification, identify::Error> {
+    let Search {
+        family,
+        seed,
+        max_evaluations,
+        time_budget_s,
+    } = *search;
     let static_levels = match &sticking {
         Some(s) => StaticLevels::Fixed {
             fs_plus_n: s.fs_plus.level_n,
@@ -230,10 +244,12 @@ pub fn run_fit(
         &trace,
         exp,
         sticking,
-        family,
-        inputs.seed,
-        inputs.max_evaluations,
-        inputs.time_budget_s,
+        &Search {
+            family,
+            seed: inputs.seed,
+            max_evaluations: inputs.max_evaluations,
+            time_budget_s: inputs.time_budget_s,
+        },
         &control,
     ) {
         Ok(id) => Ok(id),

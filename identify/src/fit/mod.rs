@@ -485,6 +485,9 @@ fn check_options(options: &FitOptions) -> Result<()> {
     Ok(())
 }
 
+/// A point of the whole cost: `(cost, z, residuals)`.
+type Seen = (f64, Vec<f64>, Vec<f64>);
+
 /// One family's search: grid, Nelder-Mead from the best starts, polish,
 /// intervals.
 fn fit_family(
@@ -502,7 +505,7 @@ fn fit_family(
     let worst = MAX_RESIDUAL * MAX_RESIDUAL * m.x.len() as f64;
     // The best point of the whole cost seen so far, with its residuals:
     // where the budget or the clock stops the search, that is the result.
-    let seen: Mutex<Option<(f64, Vec<f64>, Vec<f64>)>> = Mutex::new(None);
+    let seen: Mutex<Option<Seen>> = Mutex::new(None);
     let keep = |z: &[f64], r: &[f64]| {
         let c = sum_sq(r);
         let mut b = seen.lock().unwrap_or_else(|e| e.into_inner());

@@ -13,7 +13,7 @@ use identify::static_friction::{estimate, EstimateOptions};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::offline::{load_experiment, load_trace};
-use crate::pipeline::{identify_rig, Identification};
+use crate::pipeline::{identify_rig, Identification, Search};
 use crate::plot::FitFigures;
 use crate::report::{self, InputFile, ReportInput};
 use crate::wire::{self, WireError};
@@ -122,10 +122,12 @@ pub fn run_fit(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<()> {
         &trace,
         &exp,
         sticking,
-        family,
-        args.seed,
-        args.max_evaluations,
-        args.time_budget,
+        &Search {
+            family,
+            seed: args.seed,
+            max_evaluations: args.max_evaluations,
+            time_budget_s: args.time_budget,
+        },
         &control,
     );
     if let Some(b) = &bar {

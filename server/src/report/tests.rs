@@ -20,10 +20,12 @@ fn a_report_has_every_part_and_escapes_its_inputs() {
         &trace,
         &exp,
         None,
-        FamilyChoice::One(identify::friction::Family::Stiction),
-        0,
-        300,
-        None,
+        &crate::pipeline::Search {
+            family: FamilyChoice::One(identify::friction::Family::Stiction),
+            seed: 0,
+            max_evaluations: 300,
+            time_budget_s: None,
+        },
         &control,
     )
     .unwrap();

@@ -473,17 +473,13 @@ mod edge_tests {
             cancel: &cancel,
             progress: &|_| {},
         };
-        let id = identify_rig(
-            &trace,
-            &exp,
-            None,
-            FamilyChoice::Auto,
-            0,
-            400,
-            None,
-            &control,
-        )
-        .unwrap();
+        let search = crate::pipeline::Search {
+            family: FamilyChoice::Auto,
+            seed: 0,
+            max_evaluations: 400,
+            time_budget_s: None,
+        };
+        let id = identify_rig(&trace, &exp, None, &search, &control).unwrap();
         let mut fit = id.report.edge_models();
         let mut doc = id.document(0).edge_models();
         fit.sort_by(|a, b| a.0.cmp(&b.0));
