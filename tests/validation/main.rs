@@ -235,7 +235,7 @@ fn assert_within_limits(name: &str) {
 }
 
 #[test]
-#[ignore = "the truth scores lower than the fit on val_06 (2174.5 vs 2224.7): the exponential search stops in a neighbouring valley"]
+#[ignore = "the truth scores lower than the fit on val_06 (2174.5 vs 2224.7) and val_07 (803.8 vs 1192.6): the exponential search stops in a neighbouring valley (both cases still within every limit)"]
 fn the_search_finds_the_best_point_of_its_own_cost_on_every_case() {
     for s in scores() {
         assert!(
@@ -250,7 +250,7 @@ fn the_search_finds_the_best_point_of_its_own_cost_on_every_case() {
 }
 
 #[test]
-#[ignore = "18 of 57 intervals contain the truth: stiction and Coulomb intervals mostly do, the exponential and general shape parameters (drop, v_o, b) miss by 5-50 half-widths"]
+#[ignore = "13 of 66 intervals contain the truth: the exponential and general shape parameters (drop, v_o, b) miss by 5-50 half-widths, a bias the statistical intervals do not carry"]
 fn ninety_percent_of_the_identifiable_intervals_contain_the_truth() {
     let covered: usize = scores().iter().map(|s| s.covered).sum();
     let total: usize = scores().iter().map(|s| s.intervals).sum();
