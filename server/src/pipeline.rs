@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use identify::compensation::{
     self, Compensation, DesignOptions, Verification, VerificationOptions,
 };
-use identify::controller::Experiment;
+use identify::controller::{Experiment, Implementation};
 use identify::fit::{
     self, FamilyChoice, FitControl, FitOptions, FitProgress, FitReport, StaticLevels,
 };
@@ -63,13 +63,81 @@ pub fn parse_trace(trace_csv: &str, max_rows: usize) -> Result<Trace, WireError>
     Ok(Trace::new(cols.t_s, cols.x_m, cols.u_n)?)
 }
 
+/// The most controller periods a trace may span (docs/formats.md): 2·10⁷ is
+/// ~28 h at 200 Hz. One evaluation of a fit simulates the whole trace's
+/// slips, period by period, so its cost is the trace's duration times the
+/// controller's rate; beyond this a fit could not finish one evaluation
+/// within any sensible budget.
+pub const MAX_SIMULATED_PERIODS: f64 = 2e7;
+
+/// How many float steps a controller period must span at the trace's
+/// largest time: below this, `t + period` rounds and a simulation clocked by
+/// the time column cannot advance reliably.
+const MIN_ULPS_PER_PERIOD: f64 = 1e4;
+
+/// The field that sets the controller's rate, as the metadata names it.
+fn rate_field(exp: &Experiment) -> (&'static str, String) {
+    match exp.controller.implementation {
+        Implementation::Sampled { rate_hz, .. } => ("controller.rate_hz", format!("{rate_hz} Hz")),
+        Implementation::Continuous { step_s } => (
+            "controller.step_s",
+            format!("an integration step of {step_s} s"),
+        ),
+    }
+}
+
+/// Refuses a trace whose simulation would be absurd under `exp`: one that
+/// spans more than [`MAX_SIMULATED_PERIODS`] controller periods, or whose
+/// times are so large that a controller period is not resolved in them.
+/// Shared by the upload, the fit job and the CLI, so none of them starts a
+/// fit that cannot end.
+pub fn check_simulated_work(trace: &Trace, exp: &Experiment) -> Result<(), WireError> {
+    let t = trace.t_s();
+    let (first, last) = (t[0], t[t.len() - 1]);
+    let period = exp.controller.implementation.period_s();
+    let (field, rate) = rate_field(exp);
+    // A CSV error, so that it reads "column t" as the table's other errors do.
+    let invalid = |message: String| WireError::csv(None, Some("t"), message);
+    let largest = first.abs().max(last.abs());
+    let max_abs_t = period * MIN_ULPS_PER_PERIOD / f64::EPSILON;
+    if !(largest <= max_abs_t) {
+        return Err(invalid(format!(
+            "expected times within ±{max_abs_t:.3e} s (so that one controller period, \
+             {period} s at {rate} ({field}), is resolved in them), got t = {largest:e} s"
+        )));
+    }
+    let duration = last - first;
+    let periods = duration / period;
+    if !(periods <= MAX_SIMULATED_PERIODS) {
+        return Err(invalid(format!(
+            "expected a trace spanning at most {MAX_SIMULATED_PERIODS:e} controller periods \
+             ({:.0} s at {rate}, {field}), got {duration:e} s from t = {first} s to t = {last} s \
+             ({periods:.3e} periods)",
+            MAX_SIMULATED_PERIODS * period
+        )));
+    }
+    Ok(())
+}
+
+/// A trace as [`parse_trace`] reads it, refused if its simulation under
+/// `exp` would be absurd ([`check_simulated_work`]).
+pub fn parse_trace_for(
+    trace_csv: &str,
+    exp: &Experiment,
+    max_rows: usize,
+) -> Result<Trace, WireError> {
+    let trace = parse_trace(trace_csv, max_rows)?;
+    check_simulated_work(&trace, exp)?;
+    Ok(trace)
+}
+
 /// The trace analysis of an upload, under the experiment it was taken with.
 pub fn analyze_trace(
     trace_csv: &str,
     exp: &Experiment,
     max_rows: usize,
 ) -> Result<TraceAnalysis, WireError> {
-    let trace = parse_trace(trace_csv, max_rows)?;
+    let trace = parse_trace_for(trace_csv, exp, max_rows)?;
     Ok(analyze(
         &trace,
         &AnalysisOptions::for_quantum(exp.quantization.position_m),
@@ -187,8 +255,9 @@ pub fn run_fit(
         return Err(FitFailure::Cancelled);
     }
     let invalid = |e: WireError| FitFailure::Invalid(e.to_string());
-    let trace = parse_trace(&inputs.trace_csv, usize::MAX).map_err(invalid)?;
     let exp = &inputs.experiment;
+    // A trace stored before the limit existed is refused here, not run.
+    let trace = parse_trace_for(&inputs.trace_csv, exp, usize::MAX).map_err(invalid)?;
     let sticking = match &inputs.sticking_limits_csv {
         Some(csv) => {
             let rows = wire::parse_sticking_limits_csv(csv).map_err(invalid)?;

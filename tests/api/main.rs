@@ -14,3 +14,4 @@ mod idempotency;
 mod jobs;
 mod plots;
 mod walkthrough;
+mod work_limits;

@@ -5,6 +5,7 @@ mod first_hour;
 mod general;
 mod plots;
 mod static_friction;
+mod work_limits;
 
 use std::path::PathBuf;
 use std::process::{Command, Output};

@@ -86,8 +86,8 @@ fn progress_bar(args: &FitArgs) -> Option<ProgressBar> {
 }
 
 pub fn run_fit(args: &FitArgs, out: &mut dyn Write) -> anyhow::Result<()> {
-    let trace = load_trace(&args.trace)?;
     let exp = load_experiment(&args.meta)?;
+    let trace = load_trace(&args.trace, &exp)?;
     let family = FamilyChoice::parse(&args.family).map_err(|e| anyhow!("--family: {e}"))?;
     let mut sticking_text = None;
     let sticking = match &args.sticking_limits {

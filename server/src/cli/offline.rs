@@ -13,7 +13,7 @@ use identify::trace::{analyze, AnalysisOptions};
 use serde_json::json;
 
 use super::decimal::{clean, on_grid};
-use crate::pipeline::parse_trace;
+use crate::pipeline::parse_trace_for;
 use crate::wire::analysis::TraceAnalysisDto;
 use crate::wire::{self, WireError};
 
@@ -22,9 +22,15 @@ pub(super) fn load_experiment(path: &PathBuf) -> anyhow::Result<Experiment> {
     wire::parse_experiment_json(&text).map_err(|e| anyhow!("{}: {e}", path.display()))
 }
 
-pub(super) fn load_trace(path: &PathBuf) -> anyhow::Result<identify::trace::Trace> {
+/// A trace file, refused (naming the file and column) if its simulation under
+/// `exp` would be absurd, as the service refuses it at upload.
+pub(super) fn load_trace(
+    path: &PathBuf,
+    exp: &Experiment,
+) -> anyhow::Result<identify::trace::Trace> {
     let text = super::read_file(path)?;
-    parse_trace(&text, usize::MAX).map_err(|e: WireError| anyhow!("{}: {e}", path.display()))
+    parse_trace_for(&text, exp, usize::MAX)
+        .map_err(|e: WireError| anyhow!("{}: {e}", path.display()))
 }
 
 /// Arguments of `analyze`.
@@ -44,8 +50,8 @@ pub struct AnalyzeArgs {
 }
 
 pub fn run_analyze(args: &AnalyzeArgs, out: &mut dyn Write) -> anyhow::Result<()> {
-    let trace = load_trace(&args.trace)?;
     let exp = load_experiment(&args.meta)?;
+    let trace = load_trace(&args.trace, &exp)?;
     let a = analyze(
         &trace,
         &AnalysisOptions::for_quantum(exp.quantization.position_m),
@@ -270,8 +276,8 @@ pub struct EvaluateArgs {
 }
 
 pub fn run_evaluate(args: &EvaluateArgs, out: &mut dyn Write) -> anyhow::Result<()> {
-    let trace = load_trace(&args.trace)?;
     let exp = load_experiment(&args.meta)?;
+    let trace = load_trace(&args.trace, &exp)?;
     let text = super::read_file(&args.model)?;
     let model =
         wire::parse_model_json(&text).map_err(|e| anyhow!("{}: {e}", args.model.display()))?;
