@@ -99,7 +99,7 @@ pub fn check_simulated_work(trace: &Trace, exp: &Experiment) -> Result<(), WireE
     // A CSV error, so that it reads "column t" as the table's other errors do.
     let invalid = |message: String| WireError::csv(None, Some("t"), message);
     let largest = first.abs().max(last.abs());
-    let max_abs_t = period * MIN_ULPS_PER_PERIOD / f64::EPSILON;
+    let max_abs_t = period / (MIN_ULPS_PER_PERIOD * f64::EPSILON);
     if !(largest <= max_abs_t) {
         return Err(invalid(format!(
             "expected times within ±{max_abs_t:.3e} s (so that one controller period, \

@@ -30,6 +30,16 @@ async fn an_absurd_trace_is_refused_at_upload_naming_the_field() {
         "{p}"
     );
 
+    // A short span at an epoch of 1e10 s: 5 ms is not resolved there.
+    let p = refused(
+        &api,
+        &rig,
+        "t,x,u\n1e10,0.3,-6\n10000000001,0.3,-6\n10000000002,0.3,-6\n",
+    )
+    .await;
+    let m = p["errors"][0]["message"].as_str().unwrap();
+    assert!(m.contains("within ±2.252e9 s"), "{p}");
+
     // 1e6 s at the rig's 200 Hz: 2e8 periods, ten times the limit.
     let p = refused(&api, &rig, "t,x,u\n0,0.3,-6\n1,0.3,-6\n1e6,0.3,-6\n").await;
     assert_eq!(p["errors"][0]["column"], "t", "{p}");
