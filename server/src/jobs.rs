@@ -383,7 +383,15 @@ async fn supervise(ctx: &WorkerContext, fit: &Fit, inputs: FitInputs) -> Run {
                     Some(d) => tokio::time::sleep_until(d).await,
                     None => std::future::pending::<()>().await,
                 }
-            } => running.stop(StopReason::Shutdown),
+            } => {
+                // Whatever the fit is doing, the job goes back to the queue
+                // now: a re-run gives the same result (a fit is a function of
+                // its inputs and seed), so nothing is gained by waiting for
+                // the thread, and one mid-evaluation could keep the process
+                // past its grace. The flag still stops the detached thread.
+                running.stop(StopReason::Shutdown);
+                break Ok(Err(FitFailure::Cancelled));
+            }
             changed = shutdown.changed(), if grace_deadline.is_none() => {
                 if changed.is_err() || *shutdown.borrow() {
                     grace_deadline = Some(tokio::time::Instant::now() + ctx.shutdown_grace);

@@ -54,13 +54,18 @@ fn run_async(fut: impl std::future::Future<Output = anyhow::Result<()>>) -> Exit
             return ExitCode::FAILURE;
         }
     };
-    match rt.block_on(fut) {
+    let code = match rt.block_on(fut) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
         }
-    }
+    };
+    // A fit abandoned at the end of a shutdown's grace (its job already
+    // re-queued) may still be in a blocking thread, which dropping the
+    // runtime would wait for.
+    rt.shutdown_timeout(std::time::Duration::from_millis(200));
+    code
 }
 
 async fn serve(cfg: config::ServeConfig) -> anyhow::Result<()> {

@@ -157,9 +157,10 @@ async fn a_server_killed_mid_fit_loses_nothing_and_the_job_completes_after_its_l
 #[tokio::test]
 async fn sigterm_requeues_a_running_fit_and_the_next_start_completes_it() {
     let db = Db::sqlite();
+    let grace = Duration::from_secs(1);
     let mut server = Server::start(
         &db,
-        &["--shutdown-grace-s", "0", "--poll-interval-ms", "100"],
+        &["--shutdown-grace-s", "1", "--poll-interval-ms", "100"],
     );
     let api = Api::new(&server, &token(&db, "lab"));
     let trace = setup_long(&api).await;
@@ -167,11 +168,21 @@ async fn sigterm_requeues_a_running_fit_and_the_next_start_completes_it() {
     let id = fit["id"].as_str().unwrap().to_string();
     api.wait_fit(&id, Duration::from_secs(30), |f| f["status"] == "running")
         .await;
+    // Mid-search: the fit does not end by itself within the grace, so the
+    // exit is the grace's doing (the job is given back at its end, not when
+    // the fit next looks at its flag).
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let sent = Instant::now();
     let status = server.terminate(Duration::from_secs(30));
+    let took = sent.elapsed();
     assert!(
         status.success(),
         "clean exit on SIGTERM: {status:?}\n{}",
         server.log_text()
+    );
+    assert!(
+        took < grace + Duration::from_secs(2),
+        "SIGTERM took {took:?} with a grace of {grace:?}"
     );
     assert!(
         server.log_text().contains("requeued"),
