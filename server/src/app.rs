@@ -145,6 +145,7 @@ impl Application {
                 cfg.poll_interval(),
             )));
         }
+        tokio::spawn(crate::http::sweep_missing_results(state.clone()));
         let app = router(state.clone());
         let tx = shutdown_tx.clone();
         crate::serve::serve(listener, app, cfg.header_read_timeout(), async move {

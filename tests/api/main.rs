@@ -13,5 +13,6 @@ mod hardening;
 mod idempotency;
 mod jobs;
 mod plots;
+mod sweep;
 mod walkthrough;
 mod work_limits;

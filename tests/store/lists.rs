@@ -121,3 +121,46 @@ pub async fn lists_are_newest_first_and_paged(s: DynStore) {
     assert_eq!(s.fits_ahead(f1.created_at_ms, &f1.id).await.unwrap(), 0);
     assert_eq!(s.fits_ahead(f2.created_at_ms, &f2.id).await.unwrap(), 1);
 }
+
+/// The start-up sweep's query: raw rows without a result (a crash between the
+/// two commits), older than its cut-off, oldest first; once a result is
+/// stored, the row is no longer found.
+pub async fn datasets_without_result_for_the_sweep(s: DynStore) {
+    let l = s.ensure_lab("sweep").await.unwrap().id;
+    let r = Rig {
+        id: new_id(),
+        lab_id: l.clone(),
+        name: "cart".into(),
+        defaults: "{}".into(),
+        created_at_ms: 1,
+    };
+    s.insert_rig(&r).await.unwrap();
+    let orphan_old = new_dataset(&l, &r.id, DatasetKind::Trace, 1000);
+    let orphan_older = new_dataset(&l, &r.id, DatasetKind::StickingLimits, 500);
+    let orphan_new = new_dataset(&l, &r.id, DatasetKind::Trace, 9000);
+    let done = new_dataset(&l, &r.id, DatasetKind::Trace, 800);
+    let rejected = new_dataset(&l, &r.id, DatasetKind::Trace, 700);
+    for d in [&orphan_old, &orphan_older, &orphan_new] {
+        s.insert_dataset(d).await.unwrap();
+    }
+    s.insert_dataset_with_result(&done, Some("{}"), None)
+        .await
+        .unwrap();
+    s.insert_dataset_with_result(&rejected, None, Some("{}"))
+        .await
+        .unwrap();
+    let mine = |rows: Vec<(String, String)>| -> Vec<String> {
+        rows.into_iter()
+            .filter(|(lab, _)| *lab == l)
+            .map(|(_, id)| id)
+            .collect()
+    };
+    let found = mine(s.datasets_without_result(5000, 100).await.unwrap());
+    assert_eq!(found, vec![orphan_older.id.clone(), orphan_old.id.clone()]);
+    assert_eq!(s.datasets_without_result(5000, 1).await.unwrap().len(), 1);
+    s.set_dataset_result(&orphan_older.id, None, Some("{}"))
+        .await
+        .unwrap();
+    let found = mine(s.datasets_without_result(10_000, 100).await.unwrap());
+    assert_eq!(found, vec![orphan_old.id.clone(), orphan_new.id.clone()]);
+}

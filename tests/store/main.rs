@@ -97,4 +97,5 @@ contract_tests!(
     idempotency_keys,
     idempotency_reservation_expires,
     lists_are_newest_first_and_paged,
+    datasets_without_result_for_the_sweep,
 );

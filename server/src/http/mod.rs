@@ -494,6 +494,45 @@ pub async fn with_result(
     Ok(d)
 }
 
+/// Uploads younger than this are left to the request that stored them (it
+/// may still be computing the result, on this instance or another).
+const SWEEP_MIN_AGE_MS: i64 = 60_000;
+/// At most this many rows per start: a backlog larger than that is finished
+/// by later starts or on read (`with_result`), never by delaying this one.
+const SWEEP_LIMIT: i64 = 1_000;
+
+/// The start-up sweep: gives every raw upload left without a result by a
+/// crash its result, recomputed from the stored input, so that lists show
+/// it accepted or rejected rather than neither. Run off the start's path;
+/// a failure is logged, and reading the upload still recomputes it.
+pub async fn sweep_missing_results(state: AppState) {
+    let before = crate::store::now_ms() - SWEEP_MIN_AGE_MS;
+    let rows = match state
+        .store
+        .datasets_without_result(before, SWEEP_LIMIT)
+        .await
+    {
+        Ok(rows) => rows,
+        Err(e) => {
+            tracing::warn!(error = %e, "sweep for uploads without a result failed");
+            return;
+        }
+    };
+    for (lab_id, id) in rows {
+        let d = match state.store.get_dataset(&lab_id, &id).await {
+            Ok(Some(d)) => d,
+            Ok(None) => continue,
+            Err(e) => {
+                tracing::warn!(dataset_id = %id, error = %e, "sweep: cannot read an upload");
+                continue;
+            }
+        };
+        if let Err(e) = with_result(&state, d).await {
+            tracing::warn!(dataset_id = %id, error = %e.detail, "sweep: cannot recompute an upload");
+        }
+    }
+}
+
 /// The 422 for a stored upload that was rejected, with the located errors
 /// of its rejection when they were stored.
 pub fn rejected(stored_problem: Option<&str>) -> ApiError {

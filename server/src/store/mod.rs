@@ -357,6 +357,14 @@ pub trait Store: Send + Sync + 'static {
         error: Option<&str>,
     ) -> StoreResult<()>;
     async fn get_dataset(&self, lab_id: &str, id: &str) -> StoreResult<Option<Dataset>>;
+    /// Raw uploads without a stored result (the process died between the
+    /// two commits), created before `before_ms`, oldest first, at most
+    /// `limit`: `(lab_id, id)`, for the start-up sweep.
+    async fn datasets_without_result(
+        &self,
+        before_ms: i64,
+        limit: i64,
+    ) -> StoreResult<Vec<(String, String)>>;
     /// A rig's datasets of one kind, newest first, after `after`; at most `limit`.
     async fn list_datasets(
         &self,

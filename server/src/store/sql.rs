@@ -171,6 +171,22 @@ macro_rules! impl_store {
                 .await
             }
 
+            async fn datasets_without_result(
+                &self,
+                before_ms: i64,
+                limit: i64,
+            ) -> $crate::store::StoreResult<Vec<(String, String)>> {
+                sqlx::query_as(
+                    "SELECT d.lab_id, d.id FROM datasets d \
+                     WHERE NOT EXISTS (SELECT 1 FROM dataset_results r WHERE r.dataset_id = d.id) \
+                     AND d.created_at_ms < $1 ORDER BY d.created_at_ms, d.id LIMIT $2",
+                )
+                .bind(before_ms)
+                .bind(limit)
+                .fetch_all(&self.read)
+                .await
+            }
+
             async fn list_datasets(
                 &self,
                 lab_id: &str,
