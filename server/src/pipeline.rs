@@ -100,7 +100,7 @@ pub fn check_simulated_work(trace: &Trace, exp: &Experiment) -> Result<(), WireE
     let invalid = |message: String| WireError::csv(None, Some("t"), message);
     let largest = first.abs().max(last.abs());
     let max_abs_t = period / (MIN_ULPS_PER_PERIOD * f64::EPSILON);
-    if !(largest <= max_abs_t) {
+    if largest > max_abs_t {
         return Err(invalid(format!(
             "expected times within ±{max_abs_t:.3e} s (so that one controller period, \
              {period} s at {rate} ({field}), is resolved in them), got t = {largest:e} s"
@@ -108,7 +108,8 @@ pub fn check_simulated_work(trace: &Trace, exp: &Experiment) -> Result<(), WireE
     }
     let duration = last - first;
     let periods = duration / period;
-    if !(periods <= MAX_SIMULATED_PERIODS) {
+    // Two times near ±f64::MAX give an infinite span.
+    if !periods.is_finite() || periods > MAX_SIMULATED_PERIODS {
         return Err(invalid(format!(
             "expected a trace spanning at most {MAX_SIMULATED_PERIODS:e} controller periods \
              ({:.0} s at {rate}, {field}), got {duration:e} s from t = {first} s to t = {last} s \
@@ -170,6 +171,9 @@ impl Identification {
 
 /// Fits, designs the compensator and verifies it (synchronous; call it off
 /// the async runtime). `cancel` reaches the running search.
+// One argument per setting of the fit, each read by its callers from a
+// different place (job row, CLI flag); a struct would only rename them.
+#[allow(clippy::too_many_arguments)]
 pub fn identify_rig(
     trace: &Trace,
     exp: &Experiment,
