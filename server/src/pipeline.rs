@@ -182,9 +182,6 @@ impl Identification {
 
 /// Fits, designs the compensator and verifies it (synchronous; call it off
 /// the async runtime). `cancel` reaches the running search.
-// One argument per setting of the fit, each read by its callers from a
-// different place (job row, CLI flag); a struct would only rename them.
-#[allow(clippy::too_many_arguments)]
 pub fn identify_rig(
     trace: &Trace,
     exp: &Experiment,
