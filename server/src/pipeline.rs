@@ -121,10 +121,17 @@ pub fn check_simulated_work(trace: &Trace, exp: &Experiment) -> Result<(), WireE
     let periods = duration / period;
     // Two times near ±f64::MAX give an infinite span.
     if !periods.is_finite() || periods > MAX_SIMULATED_PERIODS {
+        // The usual cause is a time column in milliseconds: say so.
+        let every = duration / (t.len().max(2) - 1) as f64;
+        let hint = if every > 1.0 {
+            format!("; its rows are logged every {every} s: is the time column in milliseconds?")
+        } else {
+            String::new()
+        };
         return Err(invalid(format!(
             "expected a trace spanning at most {MAX_SIMULATED_PERIODS:e} controller periods \
              ({:.0} s at {rate}, {field}), got {duration:e} s from t = {first} s to t = {last} s \
-             ({periods:.3e} periods)",
+             ({periods:.3e} periods){hint}",
             MAX_SIMULATED_PERIODS * period
         )));
     }

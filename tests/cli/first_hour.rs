@@ -82,9 +82,13 @@ fn time_in_milliseconds_is_named() {
         "--meta",
         "examples/meta-rig.json",
     ]);
+    // A 240 s trace read in milliseconds spans 2.4e5 s, beyond the work a
+    // fit may simulate: refused, saying why (a shorter one gets the
+    // `log_interval_long` warning instead; see the warnings' unit tests).
     let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
     assert!(
-        stderr.contains("[log_interval_long] logged every 125 s"),
+        stderr.contains("logged every 125 s: is the time column in milliseconds?"),
         "{stderr}"
     );
 }
