@@ -44,7 +44,7 @@ impl Modify for BearerAuth {
     ),
     components(schemas(
         crate::error::Problem, crate::error::FieldError,
-        crate::wire::rig::RigCreate, crate::wire::rig::RigView, crate::wire::rig::RigList, http::rigs::UploadList, http::rigs::UploadSummary,
+        crate::wire::rig::RigCreate, crate::wire::rig::RigView, crate::wire::rig::RigList, http::rigs::UploadList, http::rigs::RigUpload,
         http::sticking_limits::StickingLimitsUploaded, http::traces::TraceUploaded,
         crate::wire::evaluation::EvaluationDto,
         http::fits::FitCreate, http::fits::FitOptions, http::fits::FitEvent, http::fits::FitView, http::fits::FitProgressView, http::fits::EffectiveOptions,

@@ -141,7 +141,7 @@ pub async fn get_rig(
 
 /// One stored upload of a rig.
 #[derive(Debug, Clone, serde::Serialize, ToSchema)]
-pub struct UploadSummary {
+pub struct RigUpload {
     pub id: String,
     /// `sticking_limits` or `trace`.
     pub kind: String,
@@ -158,7 +158,7 @@ pub struct UploadSummary {
 #[derive(Debug, Clone, serde::Serialize, ToSchema)]
 pub struct UploadList {
     pub rig_id: String,
-    pub uploads: Vec<UploadSummary>,
+    pub uploads: Vec<RigUpload>,
 }
 
 #[utoipa::path(
@@ -183,7 +183,7 @@ pub async fn list_uploads(
         .await?;
     let uploads = list
         .into_iter()
-        .map(|d| UploadSummary {
+        .map(|d| RigUpload {
             href: match d.kind.as_str() {
                 "sticking_limits" => format!("/v1/rigs/{}/sticking-limits/{}", rig.id, d.id),
                 _ => format!("/v1/rigs/{}/traces/{}", rig.id, d.id),
