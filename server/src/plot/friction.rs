@@ -189,13 +189,7 @@ pub fn figure(
             .label("measured slips: mean velocity, mean force")
             .legend(move |(x, y)| Circle::new((x + 9, y), 4, style::MEASURED.stroke_width(2)));
         }
-        c.configure_series_labels()
-            .label_font(style::tick())
-            .background_style(WHITE.mix(0.85))
-            .border_style(style::GUIDE)
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()
-            .map_err(err)?;
+        style::draw_legend(&mut c, SeriesLabelPosition::UpperLeft)?;
         Ok(())
     })
 }

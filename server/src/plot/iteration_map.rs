@@ -106,13 +106,7 @@ pub fn figure(p: &LimitCyclePrediction) -> Result<String, PlotError> {
             .label(format!("fixed point of the simulated map {s:.4} m"))
             .legend(|(x, y)| Circle::new((x + 9, y), 6, style::FLAG.stroke_width(2)));
         }
-        c.configure_series_labels()
-            .label_font(style::tick())
-            .background_style(WHITE.mix(0.85))
-            .border_style(style::GUIDE)
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()
-            .map_err(err)?;
+        style::draw_legend(&mut c, SeriesLabelPosition::UpperLeft)?;
         Ok(())
     })
 }

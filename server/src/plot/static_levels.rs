@@ -58,13 +58,7 @@ pub fn figure(rows: &[StickingLimit], est: &StaticFrictionEstimate) -> Result<St
                 .label("outlier (left out of mean, bound and trend)")
                 .legend(|(x, y)| Cross::new((x + 9, y), 6, style::FLAG.stroke_width(2)));
         }
-        c.configure_series_labels()
-            .label_font(style::tick())
-            .background_style(WHITE.mix(0.85))
-            .border_style(style::GUIDE)
-            .position(SeriesLabelPosition::MiddleRight)
-            .draw()
-            .map_err(err)?;
+        style::draw_legend(&mut c, SeriesLabelPosition::MiddleRight)?;
         Ok(())
     })
 }

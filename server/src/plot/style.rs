@@ -73,6 +73,25 @@ pub fn legend_dot(c: RGBColor) -> impl Fn((i32, i32)) -> Circle<(i32, i32), i32>
     move |(x, y)| Circle::new((x + 9, y), 4, c.filled())
 }
 
+/// The legend every figure draws: small type on a light box, at `at`.
+pub fn draw_legend<'a, DB, CT>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    at: SeriesLabelPosition,
+) -> Result<(), super::PlotError>
+where
+    DB: DrawingBackend + 'a,
+    CT: plotters::coord::CoordTranslate,
+{
+    chart
+        .configure_series_labels()
+        .label_font(tick())
+        .background_style(WHITE.mix(0.85))
+        .border_style(GUIDE)
+        .position(at)
+        .draw()
+        .map_err(super::err)
+}
+
 /// `(lo, hi)` widened by `frac` of the span on each side; a degenerate span
 /// gets a unit (or relative) width so an axis is never empty.
 pub fn padded(lo: f64, hi: f64, frac: f64) -> (f64, f64) {

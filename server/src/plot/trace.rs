@@ -88,13 +88,7 @@ pub fn figure(
                     .legend(style::legend_line(style::MODEL, 2));
             }
         }
-        cx.configure_series_labels()
-            .label_font(style::tick())
-            .background_style(WHITE.mix(0.85))
-            .border_style(style::GUIDE)
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(err)?;
+        style::draw_legend(&mut cx, SeriesLabelPosition::UpperRight)?;
 
         let mut cu = ChartBuilder::on(&bottom)
             .margin(10)
@@ -138,13 +132,7 @@ pub fn figure(
             .label(format!("{name} = {level:.3} N"))
             .legend(style::legend_line(colour, 2));
         }
-        cu.configure_series_labels()
-            .label_font(style::tick())
-            .background_style(WHITE.mix(0.85))
-            .border_style(style::GUIDE)
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(err)?;
+        style::draw_legend(&mut cu, SeriesLabelPosition::UpperRight)?;
         Ok(())
     })
 }

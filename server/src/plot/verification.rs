@@ -140,13 +140,7 @@ pub fn figure(r: &Runs) -> Result<String, PlotError> {
             .label(format!("{name} (ends at x = {} m)", fmt_tick(&fin)))
             .legend(style::legend_line(colour, 2));
         }
-        cx.configure_series_labels()
-            .label_font(style::tick())
-            .background_style(WHITE.mix(0.85))
-            .border_style(style::GUIDE)
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(err)?;
+        style::draw_legend(&mut cx, SeriesLabelPosition::UpperRight)?;
 
         let mut cu = ChartBuilder::on(&bottom)
             .margin(10)
@@ -180,13 +174,7 @@ pub fn figure(r: &Runs) -> Result<String, PlotError> {
             .label(name)
             .legend(style::legend_line(colour, 2));
         }
-        cu.configure_series_labels()
-            .label_font(style::tick())
-            .background_style(WHITE.mix(0.85))
-            .border_style(style::GUIDE)
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(err)?;
+        style::draw_legend(&mut cu, SeriesLabelPosition::UpperRight)?;
         Ok(())
     })
 }
