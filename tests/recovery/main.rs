@@ -266,7 +266,7 @@ fn stiction_on_the_cycle_at_100_hz_static_levels_fitted() {
 }
 
 #[test]
-#[ignore = "multiple-shooting fit under controller noise: fs_plus_n interval [1.754, 1.780] misses 1.744 (the readings' first-passage bias is over-corrected; issue 8 open)"]
+#[ignore = "multiple-shooting fit under controller noise: fs_minus_n interval [-1.435, -1.414] misses -1.439 (Fs- biased low by the controller noise's kicks; issue 8 open)"]
 fn stiction_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
     assert_intervals_cover(&stiction(), &stiction_100_hz_fitted().0);
 }
@@ -275,7 +275,6 @@ fn stiction_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
 /// identifiable" (the kinetic level and the viscous slope trade off over the
 /// narrow band of speeds a 2 cm cycle reaches).
 #[test]
-#[ignore = "multiple-shooting fit: slip_minus.f0_n interval [-1.199, -1.160] misses -1.2 by 0.001 N (intervals too narrow at 8 Hz; issue 8 open)"]
 fn stiction_at_8_hz_with_pd_levels_family_and_honest_intervals() {
     let rep = &stiction_8_hz_pd().0;
     assert_eq!(rep.family, Family::Stiction);
@@ -294,7 +293,7 @@ fn stiction_at_8_hz_with_pd_levels_low_speed_level_within_5_percent() {
 }
 
 #[test]
-#[ignore = "multiple-shooting fit with fitted levels under controller noise: Fs+ read 1.845 vs 1.744 (the readings' first-passage bias is not yet right for this gain set; issue 8 open)"]
+#[ignore = "multiple-shooting fit with fitted levels under controller noise: Fs+ 1.821 vs 1.744, 4.4 % high (the exponential search stops above the truth's chi2; issue 8 open)"]
 fn exponential_on_the_cycle_at_100_hz() {
     let rec = exponential_100_hz_fitted();
     assert_class_u(&rec.0);
@@ -303,7 +302,7 @@ fn exponential_on_the_cycle_at_100_hz() {
 
 /// The same exponential cycle logged at 8 Hz, the static levels fitted.
 #[test]
-#[ignore = "multiple-shooting fit with fitted levels under controller noise: stiction chosen, Fs+ 1.874 vs 1.744 (issue 8 open)"]
+#[ignore = "multiple-shooting fit with fitted levels under controller noise: Fs- -1.477 vs -1.439, 2.7 % off (tolerance 2 %; issue 8 open)"]
 fn exponential_on_the_cycle_at_8_hz() {
     let rec = recover(exponential(), 8.0, true, StaticLevels::Fitted);
     assert_class_u(&rec.0);
@@ -311,7 +310,7 @@ fn exponential_on_the_cycle_at_8_hz() {
 }
 
 #[test]
-#[ignore = "follows exponential_on_the_cycle_at_100_hz: fs_plus_n interval [1.842, 1.847] misses 1.744 (issue 8 open)"]
+#[ignore = "follows exponential_on_the_cycle_at_100_hz: fs_plus_n interval [1.818, 1.824] misses 1.744 (issue 8 open)"]
 fn exponential_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
     assert_intervals_cover(&exponential(), &exponential_100_hz_fitted().0);
 }
@@ -320,7 +319,7 @@ fn exponential_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
 /// the start-up transient from rest at x = 0.3 m, five sticks ever nearer
 /// the target, fitted from that known state.
 #[test]
-#[ignore = "multiple-shooting fit of the Coulomb start-up under controller noise: fs_plus_n interval [1.705, 1.717] misses 1.744 (the same as val_02 of tests/validation; issue 8 open)"]
+#[ignore = "multiple-shooting fit of the Coulomb start-up under controller noise: Fs+ 1.658 vs 1.744, 4.9 % low (the Coulomb search on a start-up that hunts across zero; issue 8 open)"]
 fn coulomb_from_the_start_up_at_100_hz() {
     let truth = FrictionModel::coulomb(1.744, -1.439, 4.0, 3.0, 0.0).unwrap();
     let rec = recover(truth, 100.0, false, StaticLevels::Fitted);
