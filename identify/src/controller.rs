@@ -131,6 +131,34 @@ pub(crate) fn quantize_output(res: f64, value: f64, rounding: Rounding) -> f64 {
     }
 }
 
+/// Where the output first passes a static level: `(threshold, level)`, the
+/// controller's sum from which the quantized output lies beyond `fs_n`
+/// (towards `sign`), and that first output level. The output is a multiple
+/// of `res`, so the physics sees a static level only through the quantum it
+/// falls in: every level between the same two outputs breaks away at the
+/// same sum.
+pub fn breakaway_threshold(res: f64, rounding: Rounding, fs_n: f64, sign: f64) -> (f64, f64) {
+    if !(res > 0.0) {
+        return (fs_n, fs_n);
+    }
+    // The first output level strictly beyond fs_n, as the quantizer
+    // computes it (res * k): division rounds, so settle k by comparison.
+    let mut k = (fs_n / res).floor();
+    while sign * (res * k - fs_n) <= 0.0 {
+        k += sign;
+    }
+    while sign * (res * (k - sign) - fs_n) > 0.0 {
+        k -= sign;
+    }
+    let threshold = match (rounding, sign > 0.0) {
+        (Rounding::Nearest, _) => res * (k - 0.5 * sign),
+        // floor(s / res) >= k from s = res k on; floor(s / res) <= k below res (k + 1).
+        (Rounding::Floor, true) => res * k,
+        (Rounding::Floor, false) => res * (k + 1.0),
+    };
+    (threshold, res * k)
+}
+
 /// `x` truncated towards zero, through i64, where that is exact: below
 /// 4e15 every f64 converts to i64 and back exactly through its integer
 /// part (`None` above it, and for NaN).
@@ -444,6 +472,36 @@ impl Experiment {
             }),
         )
         .expect("Table 4.10's experiment is valid")
+    }
+}
+
+#[cfg(test)]
+mod threshold_tests {
+    use super::*;
+
+    #[test]
+    fn the_threshold_is_the_first_output_beyond_the_level() {
+        let q = 0.0037;
+        // 0.8 N lies between levels 216 q and 217 q.
+        let (th, level) = breakaway_threshold(q, Rounding::Floor, 0.8, 1.0);
+        assert!((level - 217.0 * q).abs() < 1e-12 && (th - level).abs() < 1e-12);
+        let (th, level) = breakaway_threshold(q, Rounding::Nearest, 0.8, 1.0);
+        assert!((level - 217.0 * q).abs() < 1e-12 && (th - 216.5 * q).abs() < 1e-12);
+        // -0.7 N lies between -190 q and -189 q: the output must reach
+        // -190 q, which a floor reaches from any sum below -189 q.
+        let (th, level) = breakaway_threshold(q, Rounding::Floor, -0.7, -1.0);
+        assert!((level + 190.0 * q).abs() < 1e-12 && (th + 189.0 * q).abs() < 1e-12);
+        let (th, _) = breakaway_threshold(q, Rounding::Nearest, -0.7, -1.0);
+        assert!((th + 189.5 * q).abs() < 1e-12);
+        // A level on an output: the output must pass it, not reach it.
+        let (_, level) = breakaway_threshold(0.5, Rounding::Floor, 1.0, 1.0);
+        assert_eq!(level, 1.5);
+        let (_, level) = breakaway_threshold(0.5, Rounding::Floor, -1.0, -1.0);
+        assert_eq!(level, -1.5);
+        assert_eq!(
+            breakaway_threshold(0.0, Rounding::Floor, 1.2, 1.0),
+            (1.2, 1.2)
+        );
     }
 }
 

@@ -37,7 +37,7 @@
 
 use rayon::prelude::*;
 
-use crate::controller::{quantize_nearest, Experiment, Implementation, Law, Rounding};
+use crate::controller::{breakaway_threshold, quantize_nearest, Experiment, Implementation, Law};
 use crate::error::{Error, Result};
 use crate::friction::{Direction, FrictionModel};
 use crate::plant::Mode;
@@ -160,21 +160,8 @@ impl MapRunner<'_> {
         let fs = self.model.fs_minus_n();
         let ramp = (ki * e * period).abs();
         let res = q.force_n;
-        let (edge, width) = if res > 0.0 {
-            // Largest output level strictly below Fs-, as the quantizer
-            // computes it (res * k).
-            let mut k = (fs / res).floor() + 1.0;
-            while res * k >= fs {
-                k -= 1.0;
-            }
-            let edge = match q.force_rounding {
-                Rounding::Nearest => res * (k + 0.5),
-                Rounding::Floor => res * (k + 1.0),
-            };
-            (edge, ramp.min(res))
-        } else {
-            (fs, ramp)
-        };
+        let (edge, _) = breakaway_threshold(res, q.force_rounding, fs, -1.0);
+        let width = if res > 0.0 { ramp.min(res) } else { ramp };
         let u_first = edge - 0.5 * width;
         // u_first = u_set + Ki e T + Kd de (see ControllerState::update).
         u_first - ki * e * period - kd * de

@@ -266,7 +266,6 @@ fn stiction_on_the_cycle_at_100_hz_static_levels_fitted() {
 }
 
 #[test]
-#[ignore = "multiple-shooting fit under controller noise: fs_minus_n interval [-1.435, -1.414] misses -1.439 (Fs- biased low by the controller noise's kicks; issue 8 open)"]
 fn stiction_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
     assert_intervals_cover(&stiction(), &stiction_100_hz_fitted().0);
 }
@@ -293,7 +292,6 @@ fn stiction_at_8_hz_with_pd_levels_low_speed_level_within_5_percent() {
 }
 
 #[test]
-#[ignore = "multiple-shooting fit with fitted levels under controller noise: Fs+ 1.821 vs 1.744, 4.4 % high (the exponential search stops above the truth's chi2; issue 8 open)"]
 fn exponential_on_the_cycle_at_100_hz() {
     let rec = exponential_100_hz_fitted();
     assert_class_u(&rec.0);
@@ -302,7 +300,6 @@ fn exponential_on_the_cycle_at_100_hz() {
 
 /// The same exponential cycle logged at 8 Hz, the static levels fitted.
 #[test]
-#[ignore = "multiple-shooting fit with fitted levels under controller noise: Fs- -1.477 vs -1.439, 2.7 % off (tolerance 2 %; issue 8 open)"]
 fn exponential_on_the_cycle_at_8_hz() {
     let rec = recover(exponential(), 8.0, true, StaticLevels::Fitted);
     assert_class_u(&rec.0);
@@ -310,7 +307,7 @@ fn exponential_on_the_cycle_at_8_hz() {
 }
 
 #[test]
-#[ignore = "follows exponential_on_the_cycle_at_100_hz: fs_plus_n interval [1.818, 1.824] misses 1.744 (issue 8 open)"]
+#[ignore = "the cost prefers a wrong drop on this synthetic trace: slip_minus.df_n [-0.108, -0.096] called identifiable misses -0.3 (the truth scores chi2 ~190 above the fit, beyond the interval threshold, so no honest interval reaches it; the noise's kicks at breakaway, modelled by shots::first_passage_bias_n, are the suspect; issue 8 open)"]
 fn exponential_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
     assert_intervals_cover(&exponential(), &exponential_100_hz_fitted().0);
 }
@@ -319,7 +316,7 @@ fn exponential_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
 /// the start-up transient from rest at x = 0.3 m, five sticks ever nearer
 /// the target, fitted from that known state.
 #[test]
-#[ignore = "multiple-shooting fit of the Coulomb start-up under controller noise: Fs+ 1.658 vs 1.744, 4.9 % low (the Coulomb search on a start-up that hunts across zero; issue 8 open)"]
+#[ignore = "Coulomb start-up under controller noise: Fs+ 1.585 vs 1.744, 9 % low, reported not identifiable with [1.548, 2.094] (few breakaways towards +x; the truth scores no better than the fit, so the cost cannot tell; issue 8 open)"]
 fn coulomb_from_the_start_up_at_100_hz() {
     let truth = FrictionModel::coulomb(1.744, -1.439, 4.0, 3.0, 0.0).unwrap();
     let rec = recover(truth, 100.0, false, StaticLevels::Fitted);

@@ -160,12 +160,25 @@ fn score(case: &str) -> Score {
                 usize::from(num(u, &["lower"]) - 1e-12 <= tv && tv <= num(u, &["upper"]) + 1e-12);
         }
     }
-    // The truth's cost on the fit's own objective.
+    // The truth's cost on the fit's own objective (its curves at the fit's
+    // levels where those are fixed).
     let model_file = std::env::temp_dir().join(format!(
         "stickslip-validation-{}-{case}.json",
         std::process::id()
     ));
-    std::fs::write(&model_file, t.to_string()).unwrap();
+    // With the static levels fixed from the sticking limits, the search's
+    // own space holds the truth's curves at those levels, not the truth's
+    // levels: that is the point to compare with.
+    let mut truth_in_space = t.clone();
+    if pd_table {
+        for (level, side) in [("fs_plus_n", "slip_plus"), ("fs_minus_n", "slip_minus")] {
+            truth_in_space[level] = m[level].clone();
+            if matches!(t["family"].as_str(), Some("coulomb" | "exponential")) {
+                truth_in_space[side]["f0_n"] = m[level].clone();
+            }
+        }
+    }
+    std::fs::write(&model_file, truth_in_space.to_string()).unwrap();
     let e = stickslip(&[
         "evaluate",
         "--trace",
@@ -178,7 +191,6 @@ fn score(case: &str) -> Score {
     ]);
     let _ = std::fs::remove_file(&model_file);
     let fit_chi2 = num(&out, &["goodness", "chi2"]);
-    let reduced = num(&out, &["goodness", "reduced_chi2"]);
     Score {
         case: case.to_string(),
         pd_table,
@@ -191,7 +203,7 @@ fn score(case: &str) -> Score {
         intervals,
         fit_chi2,
         truth_chi2: num(&e, &["chi2"]),
-        threshold: 3.84 * reduced.max(1.0),
+        threshold: num(&out, &["goodness", "interval_delta_chi2"]),
     }
 }
 
@@ -235,7 +247,6 @@ fn assert_within_limits(name: &str) {
 }
 
 #[test]
-#[ignore = "the truth scores lower than the fit on val_06 (2174.5 vs 2224.7) and val_07 (803.8 vs 1192.6): the exponential search stops in a neighbouring valley (both cases still within every limit)"]
 fn the_search_finds_the_best_point_of_its_own_cost_on_every_case() {
     for s in scores() {
         assert!(
@@ -250,7 +261,7 @@ fn the_search_finds_the_best_point_of_its_own_cost_on_every_case() {
 }
 
 #[test]
-#[ignore = "13 of 66 intervals contain the truth: the exponential and general shape parameters (drop, v_o, b) miss by 5-50 half-widths, a bias the statistical intervals do not carry"]
+#[ignore = "41 of 62 intervals contain the truth (66 %): on val_03, val_07, val_08 and val_12 the truth scores more than the interval threshold above the fit (the cost still prefers a wrong curve: the noise's kicks at breakaway are the suspect), so no honest interval around the fit reaches it"]
 fn ninety_percent_of_the_identifiable_intervals_contain_the_truth() {
     let covered: usize = scores().iter().map(|s| s.covered).sum();
     let total: usize = scores().iter().map(|s| s.intervals).sum();

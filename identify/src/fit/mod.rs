@@ -16,35 +16,39 @@
 //! 2. [`params::Spec`]: each family's parameters and their transforms;
 //! 3. [`start::starts`]: a grid over each family's curve, per direction;
 //! 4. [`search::nelder_mead`]: argmin's Nelder-Mead from the best starts;
-//! 5. [`uncertainty`]: a Levenberg-Marquardt polish, then intervals and
-//!    identifiability from the Jacobian;
-//! 6. the family by the information criterion (AIC).
+//! 5. [`quantum`]: each fitted static level to the centre of its output
+//!    quantum, where the search's smooth cost is the rig's own;
+//! 6. [`uncertainty`]: a Levenberg-Marquardt polish, then intervals and
+//!    identifiability from the Jacobian and the cost's own assumptions;
+//! 7. the family by the information criterion (AIC), and the chosen
+//!    family's intervals walked out along their valleys.
 
+mod evaluation;
+mod family;
 mod objective;
 mod params;
+mod quantum;
 mod search;
 mod shots;
 mod start;
 mod uncertainty;
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 
-use crate::controller::{Experiment, Law};
+use crate::controller::Experiment;
 use crate::error::{Error, Result};
 use crate::friction::{Direction, Family, FrictionModel};
-use crate::trace::{analyze, AnalysisOptions, Trace, TraceAnalysis};
+use crate::trace::{Trace, TraceAnalysis};
 
-use objective::{
-    clusters, fit_shot, overdispersion, pass, residuals, shot_residuals, sum_sq, Shots,
-    MAX_RESIDUAL,
-};
+pub use evaluation::{evaluate, Evaluation, Objective, ResidualGroup, ResidualKind};
+use family::{fit_family, intervals, walk_reserve, ASSUMPTIONS, INTERVAL_DELTA_CHI2, WALK_ROOM};
+use objective::{residuals, Shots};
 use params::Spec;
-use search::{nelder_mead, Budget};
-use shots::{ix, Measured, ShotStart};
+use search::Budget;
+use shots::ix;
 
 /// Which families to fit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -186,6 +190,11 @@ pub struct Goodness {
     pub rms_stick_position_m: f64,
     /// Misfit of the mean breakaway readings, RMS over the two levels (N).
     pub rms_breakaway_n: f64,
+    /// The rise of chi-square that bounds a 95 % interval: 3.84 in units
+    /// of the misfit's scale (the reduced chi-square, or the overdispersion
+    /// where the misfit runs through whole slips, at least 1). A model
+    /// that scores within it of the fit is one the trace cannot reject.
+    pub interval_delta_chi2: f64,
 }
 
 /// The fit of one family.
@@ -252,210 +261,6 @@ impl FitReport {
     }
 }
 
-/// What one part of a model's misfit consists of.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum ResidualKind {
-    /// The start-up from the known initial state to the first stick.
-    StartUp,
-    /// A slip breaking away towards a direction, from its plateau.
-    Slip(Direction),
-    /// The mean breakaway reading of a static level.
-    Breakaway(Direction),
-}
-
-/// One labelled part of a model's misfit.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ResidualGroup {
-    pub kind: ResidualKind,
-    /// Trace time the group covers (s).
-    pub t_start_s: f64,
-    pub t_end_s: f64,
-    /// Residuals in the group and their chi-square.
-    pub count: usize,
-    pub chi2: f64,
-    /// RMS misfit in the group's unit: m for paths, N for readings.
-    pub rms: f64,
-    /// Simulated minus measured rest position at the slip's end (m).
-    pub rest_error_m: Option<f64>,
-    /// Where the aligned simulated breakaway sits, relative to the
-    /// breakaway the analysis read off the log (s).
-    pub breakaway_shift_s: Option<f64>,
-}
-
-/// A model's misfit to a trace, as the fit's cost sees it.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Evaluation {
-    pub chi2: f64,
-    /// Number of residuals (the degrees of freedom of a given model).
-    pub residuals: usize,
-    pub reduced_chi2: f64,
-    /// One-sigma error of a logged position the path residuals divide by (m).
-    pub sigma_x_m: f64,
-    pub groups: Vec<ResidualGroup>,
-}
-
-/// The fit's cost on a trace, prepared once and evaluated for any model:
-/// what one step of the search costs, and how well, say, Table 4.11's
-/// parameters explain a lab's trace.
-pub struct Objective<'a> {
-    exp: &'a Experiment,
-    measured: Measured,
-    analysis: TraceAnalysis,
-}
-
-impl<'a> Objective<'a> {
-    pub fn new(trace: &Trace, exp: &'a Experiment) -> Result<Self> {
-        if !matches!(exp.controller.law, Law::Pid) {
-            return Err(Error::param(
-                "controller.law",
-                "pid (the fit reads a PID limit-cycle trace)",
-                exp.controller.law.name(),
-            ));
-        }
-        let analysis = analyze(
-            trace,
-            &AnalysisOptions::for_quantum(exp.quantization.position_m),
-        );
-        let measured = shots::measure(trace, exp, &analysis);
-        if measured.shots.len() < 2 {
-            return Err(Error::InsufficientData(format!(
-                "the trace has {} slip(s) between stick plateaus that clear the noise ({} stick plateau(s) found): a fit needs at least two",
-                measured.shots.len(),
-                analysis.sticks.len()
-            )));
-        }
-        Ok(Objective {
-            exp,
-            measured,
-            analysis,
-        })
-    }
-
-    /// The trace's analysis the cost was built from.
-    pub fn analysis(&self) -> &TraceAnalysis {
-        &self.analysis
-    }
-
-    /// The chi-square of `model` and the number of residuals it sums.
-    pub fn chi2(&self, model: &FrictionModel) -> (f64, usize) {
-        let r = residuals(&self.measured, self.exp, model, Shots::All);
-        (sum_sq(&r), r.len())
-    }
-
-    /// The misfit of `model`, by shot and reading.
-    pub fn evaluate(&self, model: &FrictionModel) -> Evaluation {
-        let m = &self.measured;
-        let mut groups = Vec::new();
-        let mut buf = Vec::new();
-        let (fits, readings) = pass(m, self.exp, model);
-        for (shot, f) in m.shots.iter().zip(&fits) {
-            buf.clear();
-            shot_residuals(m, shot, f, &mut buf);
-            let chi2 = sum_sq(&buf);
-            let (kind, shift) = match shot.start {
-                ShotStart::Known => (ResidualKind::StartUp, None),
-                ShotStart::Breakaway { direction, .. } => (
-                    ResidualKind::Slip(direction),
-                    Some(f.tau_s - shot.departure_s),
-                ),
-            };
-            groups.push(ResidualGroup {
-                kind,
-                t_start_s: m.t[shot.first],
-                t_end_s: m.t[shot.last - 1],
-                count: buf.len(),
-                chi2,
-                rms: (chi2 / buf.len().max(1) as f64).sqrt() * m.sigma_x_m,
-                rest_error_m: Some(f.path.rest_x_m() - shot.rest_x_m),
-                breakaway_shift_s: shift,
-            });
-        }
-        for d in [Direction::Positive, Direction::Negative] {
-            if let (Some(r), Some(rd)) = (readings[ix(d)], m.readings[ix(d)].as_ref()) {
-                groups.push(ResidualGroup {
-                    kind: ResidualKind::Breakaway(d),
-                    t_start_s: m.t[0],
-                    t_end_s: *m.t.last().expect("a trace has samples"),
-                    count: 1,
-                    chi2: r * r,
-                    rms: (r * rd.stderr_n).abs(),
-                    rest_error_m: None,
-                    breakaway_shift_s: None,
-                });
-            }
-        }
-        let chi2: f64 = groups.iter().map(|g| g.chi2).sum();
-        let n: usize = groups.iter().map(|g| g.count).sum();
-        Evaluation {
-            chi2,
-            residuals: n,
-            reduced_chi2: chi2 / n.max(1) as f64,
-            sigma_x_m: m.sigma_x_m,
-            groups,
-        }
-    }
-
-    /// Each shot of `model` laid over the log: per shot, the logged samples
-    /// it compares, `(t_s, measured x_m, simulated x_m)`, the simulation
-    /// slid to its best alignment (what a plot of the fit shows).
-    pub fn overlay(&self, model: &FrictionModel) -> Vec<Vec<(f64, f64, f64)>> {
-        let m = &self.measured;
-        m.shots
-            .iter()
-            .map(|shot| {
-                let f = fit_shot(m, self.exp, model, shot);
-                (shot.first..shot.last)
-                    .map(|i| (m.t[i], m.x[i], f.path.at(m.t[i] - f.tau_s).0))
-                    .collect()
-            })
-            .collect()
-    }
-
-    fn goodness(&self, model: &FrictionModel, k: usize) -> Goodness {
-        let e = self.evaluate(model);
-        let dof = e.residuals.saturating_sub(k).max(1);
-        let rms = |it: &mut dyn Iterator<Item = (f64, usize)>| {
-            let (mut s, mut n) = (0.0, 0usize);
-            for (v, c) in it {
-                s += v;
-                n += c;
-            }
-            if n > 0 {
-                (s / n as f64).sqrt()
-            } else {
-                0.0
-            }
-        };
-        let slips = |g: &&ResidualGroup| !matches!(g.kind, ResidualKind::Breakaway(_));
-        Goodness {
-            chi2: e.chi2,
-            dof,
-            reduced_chi2: e.chi2 / dof as f64,
-            rms_path_m: rms(&mut e
-                .groups
-                .iter()
-                .filter(slips)
-                .map(|g| (g.rms * g.rms * g.count as f64, g.count))),
-            rms_stick_position_m: rms(&mut e
-                .groups
-                .iter()
-                .filter(slips)
-                .filter_map(|g| g.rest_error_m.map(|r| (r * r, 1)))),
-            rms_breakaway_n: rms(&mut e
-                .groups
-                .iter()
-                .filter(|g| matches!(g.kind, ResidualKind::Breakaway(_)))
-                .map(|g| (g.rms * g.rms, 1))),
-        }
-    }
-}
-
-/// The misfit of a given model against a trace: how well, say, Table
-/// 4.11's parameters explain a lab's trace.
-pub fn evaluate(trace: &Trace, exp: &Experiment, model: &FrictionModel) -> Result<Evaluation> {
-    Ok(Objective::new(trace, exp)?.evaluate(model))
-}
-
 fn check_options(options: &FitOptions) -> Result<()> {
     if !(options.alpha_mps >= 0.0 && options.alpha_mps.is_finite()) {
         return Err(Error::param("alpha_mps", ">= 0", options.alpha_mps));
@@ -483,194 +288,6 @@ fn check_options(options: &FitOptions) -> Result<()> {
         return Err(Error::param("b_max_nspm", "> 0", options.b_max_nspm));
     }
     Ok(())
-}
-
-/// A point of the whole cost: `(cost, z, residuals)`.
-type Seen = (f64, Vec<f64>, Vec<f64>);
-
-/// One family's search: grid, Nelder-Mead from the best starts, polish,
-/// intervals.
-fn fit_family(
-    obj: &Objective,
-    spec: &Spec,
-    options: &FitOptions,
-    budget: &Budget,
-    share: u64,
-) -> (Candidate, Vec<f64>) {
-    let (m, exp) = (&obj.measured, obj.exp);
-    let raw_res = |z: &[f64]| -> Option<Vec<f64>> {
-        let model = spec.model(z).ok()?;
-        Some(residuals(m, exp, &model, Shots::All))
-    };
-    let worst = MAX_RESIDUAL * MAX_RESIDUAL * m.x.len() as f64;
-    // The best point of the whole cost seen so far, with its residuals:
-    // where the budget or the clock stops the search, that is the result.
-    let seen: Mutex<Option<Seen>> = Mutex::new(None);
-    let keep = |z: &[f64], r: &[f64]| {
-        let c = sum_sq(r);
-        let mut b = seen.lock().unwrap_or_else(|e| e.into_inner());
-        if b.as_ref().is_none_or(|b| c < b.0) {
-            *b = Some((c, z.to_vec(), r.to_vec()));
-        }
-    };
-    // What the search evaluates: each run spends from the budget first.
-    let res = |z: &[f64]| -> Option<Vec<f64>> {
-        if !budget.spend() {
-            return None;
-        }
-        let r = raw_res(z)?;
-        keep(z, &r);
-        Some(r)
-    };
-    // Starts: the best grid points of each direction. The shooting cost is
-    // a smooth least-squares problem, and it separates by direction: a slip
-    // towards +x is shaped by Fs+ and the positive curve alone. So each
-    // direction is searched on its own, over its half of the parameters and
-    // its half of the shots: Levenberg-Marquardt takes each start down its
-    // valley (the slipping level, the drop, its velocity and the viscous
-    // slope trade along narrow, curved valleys that a simplex crawls along
-    // and can collapse in), Nelder-Mead searches around the best of them,
-    // and Levenberg-Marquardt finds the bottom. A joint polish over both
-    // directions and every shot (the start-up's included) ends it.
-    let n_starts = options.starts.max(1) + 3;
-    let spend = || budget.spend();
-    let (starts, scan_evals) = start::starts(m, exp, spec, n_starts, (share / 2) as usize, &spend);
-    let mut z_joint = starts[0].clone();
-    let mut iterations = 0;
-    let mut converged = true;
-    let mut evals_dir = 0;
-    let per_direction = share.saturating_sub(scan_evals).max(80) / 2;
-    // A start-up shot is shaped by both curves: a second sweep over the
-    // directions, from where the first left them, settles the coupling.
-    let sweeps = if m.shots.iter().any(|s| s.direction().is_none()) {
-        2
-    } else {
-        1
-    };
-    let plan = (0..sweeps).flat_map(|k| [(k, Direction::Positive), (k, Direction::Negative)]);
-    for (sweep, d) in plan {
-        let idx: Vec<usize> = (0..spec.len())
-            .filter(|&i| spec.params[i].kind.direction() == d)
-            .collect();
-        if idx.is_empty() || m.shots.iter().all(|s| s.direction() != Some(d)) {
-            continue;
-        }
-        let base = z_joint.clone();
-        let embed = |zd: &[f64]| {
-            let mut z = base.clone();
-            for (k, &i) in idx.iter().enumerate() {
-                z[i] = zd[k];
-            }
-            z
-        };
-        let raw_res_d = |zd: &[f64]| -> Option<Vec<f64>> {
-            let model = spec.model(&embed(zd)).ok()?;
-            Some(residuals(m, exp, &model, Shots::Breaking(d)))
-        };
-        let res_d = |zd: &[f64]| -> Option<Vec<f64>> {
-            if !budget.spend() {
-                return None;
-            }
-            raw_res_d(zd)
-        };
-        let cost_d = |zd: &[f64]| -> f64 { raw_res_d(zd).map_or(worst, |r| sum_sq(&r)) };
-        let mut best: Option<(Vec<f64>, f64)> = None;
-        let here = [z_joint.clone()];
-        let from: &[Vec<f64>] = if sweep == 0 { &starts } else { &here };
-        for z0 in from {
-            if budget.exhausted() {
-                break;
-            }
-            let zd0: Vec<f64> = idx.iter().map(|&i| z0[i]).collect();
-            let (zd, c, e) = uncertainty::polish(&res_d, &zd0, 15);
-            evals_dir += e;
-            if best.as_ref().is_none_or(|b| c < b.1) {
-                best = Some((zd, c));
-            }
-        }
-        let Some((zd, c)) = best else { continue };
-        let steps: Vec<f64> = idx
-            .iter()
-            .map(|&i| {
-                if matches!(spec.params[i].kind, params::Kind::Fs(_)) {
-                    0.05
-                } else {
-                    0.3
-                }
-            })
-            .collect();
-        let run = nelder_mead(
-            &cost_d,
-            spec.family,
-            budget,
-            zd.clone(),
-            &steps,
-            options.cost_tolerance,
-            per_direction.saturating_sub(evals_dir / 2).max(40),
-        );
-        iterations += run.iterations;
-        converged &= run.converged;
-        let (mut zd, c) = if run.cost < c {
-            (run.z, run.cost)
-        } else {
-            (zd, c)
-        };
-        if !budget.exhausted() {
-            let (zp, cp, e) = uncertainty::polish(&res_d, &zd, 10);
-            evals_dir += e;
-            if cp < c {
-                zd = zp;
-            }
-        }
-        z_joint = embed(&zd);
-    }
-    // The joint polish, where the budget allows; then the best point seen.
-    let _ = res(&z_joint);
-    if !budget.exhausted() {
-        let _ = uncertainty::polish(&res, &z_joint, 8);
-    }
-    let k = spec.len();
-    let (c, z, r) = match seen.into_inner().unwrap_or_else(|e| e.into_inner()) {
-        Some(best) => best,
-        None => {
-            // The budget ran out before one whole evaluation: report the
-            // best start, out of the reserve.
-            budget.report(1);
-            let r = raw_res(&z_joint).unwrap_or_default();
-            (sum_sq(&r), z_joint, r)
-        }
-    };
-    let model = spec
-        .model(&z)
-        .expect("the transforms keep parameters valid");
-    let dof = r.len().saturating_sub(k).max(1);
-    let s2 = (c / dof as f64).max(1.0);
-    // The intervals and the goodness come out of the reserve.
-    budget.report(2 * k as u64 + 1);
-    let j = uncertainty::jacobian(&raw_res, &z, r.len());
-    let cl = clusters(m, r.len());
-    let parameters = uncertainty::estimates(spec, &z, &model, j.as_ref(), s2, &r, &cl);
-    let c_hat = overdispersion(&r, &cl);
-    let goodness = obj.goodness(&model, k);
-    (
-        Candidate {
-            family: spec.family,
-            model,
-            cost: c,
-            aic: c + 2.0 * k as f64,
-            parameters,
-            goodness,
-            evaluations: 0,
-            iterations,
-            overdispersion: c_hat,
-            stop_reason: budget.reason().unwrap_or(if converged {
-                StopReason::Converged
-            } else {
-                StopReason::MaxEvaluations
-            }),
-        },
-        z,
-    )
 }
 
 /// Fits the slipping force (and, if asked, the static levels) to a PID
@@ -710,7 +327,18 @@ pub fn fit(
         .map(|&f| Spec::new(f, fs, fit_levels, options.b_max_nspm, options.alpha_mps))
         .collect();
     // Each family's report: its residuals, its goodness, its Jacobian.
-    let reserve: u64 = specs.iter().map(|s| 2 * s.len() as u64 + 2).sum();
+    let reserve: u64 = specs
+        .iter()
+        .map(|s| 2 * s.len() as u64 + 4 + ASSUMPTIONS as u64 + quantum::RESERVE)
+        .sum();
+    // The chosen family's valley walk, where the budget has room for it
+    // beside a search worth the name; linear intervals otherwise.
+    let walk_cost = specs
+        .iter()
+        .map(|s| walk_reserve(s.len()) + 2 * s.len() as u64 + 1 + ASSUMPTIONS as u64)
+        .max()
+        .unwrap_or(0);
+    let walk = options.max_evaluations >= WALK_ROOM * (reserve + walk_cost);
     if options.max_evaluations <= reserve {
         return Err(Error::BudgetTooSmall {
             field: "max_evaluations",
@@ -729,19 +357,27 @@ pub fn fit(
     let deadline = options
         .time_budget_s
         .map(|s| Instant::now() + Duration::from_secs_f64(s));
-    let budget = Budget::new(control, options.max_evaluations, reserve, deadline);
+    let budget = Budget::new(
+        control,
+        options.max_evaluations,
+        reserve + if walk { walk_cost } else { 0 },
+        deadline,
+    );
     let share = budget.search_max / families.len() as u64;
-    let mut fitted: Vec<(Candidate, Spec)> = specs
+    // Per family, its candidate beside its spec, and its best point.
+    type BestPoint = (Family, Vec<f64>);
+    let (mut fitted, best_points): (Vec<(Candidate, Spec)>, Vec<BestPoint>) = specs
         .into_par_iter()
         .map(|spec| {
             let before = budget.evaluations.load(Ordering::Relaxed);
-            let (mut c, _) = fit_family(&obj, &spec, options, &budget, share);
+            let (mut c, z) = fit_family(&obj, &spec, options, &budget, share);
             // Shared counter: attribute what this family spent (approximate
             // when families run side by side).
             c.evaluations = budget.evaluations.load(Ordering::Relaxed) - before;
-            (c, spec)
+            let family = c.family;
+            ((c, spec), (family, z))
         })
-        .collect();
+        .unzip();
     if control.cancel.load(Ordering::Relaxed) {
         return Err(Error::Cancelled);
     }
@@ -814,14 +450,36 @@ pub fn fit(
             set_aside.join(", ")
         ));
     }
-    let (best, spec) = fitted[0].clone();
+    let (mut best, spec) = fitted[0].clone();
+    let stop_reason_searched = budget.reason();
+    // The chosen family's intervals walked out along their valleys, to the
+    // criterion's own scale: a difference of chi-square that the family
+    // choice calls noise is not a difference an interval may exclude.
+    if !walk {
+        notes.push("intervals from the Jacobian alone: the evaluation budget leaves no room to walk them out along their valleys".into());
+    }
+    if let Some((_, z)) = best_points.iter().find(|(f, _)| walk && *f == best.family) {
+        budget.report(1);
+        if let Some(r) = spec
+            .model(z)
+            .ok()
+            .map(|model| residuals(m, exp, &model, Shots::All))
+        {
+            let threshold = INTERVAL_DELTA_CHI2 * s2;
+            best.goodness.interval_delta_chi2 = threshold;
+            fitted[0].0.goodness.interval_delta_chi2 = threshold;
+            let (parameters, _) = intervals(&obj, &spec, z, &r, &budget, Some(threshold));
+            best.parameters = parameters;
+            fitted[0].0.parameters = best.parameters.clone();
+        }
+    }
     if obj.analysis.motion == crate::trace::Motion::LimitCycle && best.family == Family::Coulomb {
         notes.push("the trace cycles, which Coulomb friction cannot sustain (§4.3): treat this fit with suspicion".into());
     }
     let candidates: Vec<Candidate> = fitted.into_iter().map(|(c, _)| c).collect();
     let evaluations = budget.evaluations.load(Ordering::Relaxed);
     let iterations = candidates.iter().map(|c| c.iterations).sum();
-    let stop_reason = budget.reason().unwrap_or(
+    let stop_reason = stop_reason_searched.unwrap_or(
         if candidates
             .iter()
             .all(|c| c.stop_reason == StopReason::Converged)

@@ -9,7 +9,7 @@
 //! What is left is the slip's shape and its rest position: what the
 //! slipping force decides.
 
-use crate::controller::{quantize_nearest, Experiment, Rounding};
+use crate::controller::{breakaway_threshold, quantize_nearest, Experiment, Rounding};
 use crate::friction::{Direction, FrictionModel};
 use crate::simulate::Simulator;
 
@@ -27,6 +27,40 @@ pub(crate) enum Shots {
     /// other direction's slipping curve barely touches (and a start-up,
     /// which both curves shape).
     Breaking(Direction),
+}
+
+/// What the cost models but the trace cannot settle, as shifts per
+/// direction (indexed by [`ix`]; N, towards the push): the cost at zero
+/// shifts is the fit's, and the parameters' response to each shift is the
+/// systematic part of their intervals.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub(crate) struct Assumptions {
+    /// On the controller's sum at breakaway: the mean edge of the output's
+    /// quantum stands for an edge anywhere within it.
+    pub sum_shift_n: [f64; 2],
+    /// On the predicted breakaway reading: the logged force is a staircase
+    /// sampled at the logger's own instants, and where its fitted ramp
+    /// stands against the output depends on the quantizer and on the
+    /// logger's phase against the controller's clock.
+    pub reading_shift_n: [f64; 2],
+    /// The output's exact quantum edge instead of its mean: see
+    /// [`breakaway_sum`].
+    pub exact_edge: bool,
+}
+
+impl Assumptions {
+    /// The search's cost: smooth in the static levels.
+    pub(crate) const NONE: Assumptions = Assumptions {
+        sum_shift_n: [0.0; 2],
+        reading_shift_n: [0.0; 2],
+        exact_edge: false,
+    };
+    /// The rig's physics, for a given model's cost: the same as the
+    /// search's wherever each static level is the centre of its quantum.
+    pub(crate) const PHYSICS: Assumptions = Assumptions {
+        exact_edge: true,
+        ..Assumptions::NONE
+    };
 }
 
 /// The simulated path of one shot, sampled at the controller's periods from
@@ -86,8 +120,9 @@ pub(crate) fn breakaway_force_n(
     exp: &Experiment,
     x_m: f64,
     d: Direction,
+    assume: &Assumptions,
 ) -> f64 {
-    breakaway_sum(model, exp, x_m, d).1
+    breakaway_sum(model, exp, x_m, d, assume).1
 }
 
 /// `(controller sum, output)` of the breakaway period, each its mean over
@@ -105,7 +140,19 @@ pub(crate) fn breakaway_force_n(
 /// comes to rest: taking Fs itself for the edge, as if the output were
 /// exact, puts every rest `q / 2 Kp` too far (half a position quantum on
 /// the validation rigs), a bias in every slip.
-fn breakaway_sum(model: &FrictionModel, exp: &Experiment, x_m: f64, d: Direction) -> (f64, f64) {
+///
+/// A given model's cost (`exact_edge`) takes the exact edge instead: the
+/// rig breaks away at the same sum for every Fs within one output quantum,
+/// and the mean edge is that exact edge only where Fs is the quantum's
+/// centre. A fit ends with each fitted level at the centre of its quantum
+/// (see `fit::snap_levels`), where the two agree.
+fn breakaway_sum(
+    model: &FrictionModel,
+    exp: &Experiment,
+    x_m: f64,
+    d: Direction,
+    assume: &Assumptions,
+) -> (f64, f64) {
     let fs = model.static_level_n(d);
     let s = d.sign();
     let q = exp.quantization.force_n;
@@ -118,7 +165,18 @@ fn breakaway_sum(model: &FrictionModel, exp: &Experiment, x_m: f64, d: Direction
     // The output: the first level past Fs (half a quantum on, on average)
     // while the ramp climbs less than a quantum a period, half a step on
     // when it climbs more.
-    (edge + s * 0.5 * step, fs + s * 0.5 * step.max(q))
+    let shift = s * assume.sum_shift_n[ix(d)];
+    if assume.exact_edge {
+        let (threshold, level) = breakaway_threshold(q, exp.quantization.force_rounding, fs, s);
+        return (
+            threshold + s * 0.5 * step + shift,
+            level + s * 0.5 * (step.max(q) - q) + shift,
+        );
+    }
+    (
+        edge + s * 0.5 * step + shift,
+        fs + s * 0.5 * step.max(q) + shift,
+    )
 }
 
 fn shot_x_m(shot: &Shot) -> f64 {
@@ -135,6 +193,7 @@ pub(crate) fn simulate_shot(
     shot: &Shot,
     horizon_s: f64,
     kick_n: f64,
+    assume: &Assumptions,
 ) -> Path {
     let mut sim = match shot.start {
         ShotStart::Breakaway {
@@ -142,7 +201,7 @@ pub(crate) fn simulate_shot(
             direction,
             entered_from,
         } => {
-            let (sum, _) = breakaway_sum(model, exp, x_m, direction);
+            let (sum, _) = breakaway_sum(model, exp, x_m, direction, assume);
             // The controller adds one period's integral before its output.
             let e = -quantize_nearest(exp.quantization.position_m, x_m);
             let u_rest =
@@ -161,7 +220,7 @@ pub(crate) fn simulate_shot(
         // The period that breaks the mass free carries the kick the noise
         // in the controller's reading gave it; the periods after it carry
         // the smooth ramp, which was that far short of the level.
-        let applied = breakaway_force_n(model, exp, shot_x_m(shot), direction);
+        let applied = breakaway_force_n(model, exp, shot_x_m(shot), direction, assume);
         sim.step_applying(|_| applied, &mut |_| {});
         x.push(sim.state().x_m);
         v.push(sim.state().v_mps);
@@ -267,12 +326,13 @@ pub(crate) fn fit_shot(
     exp: &Experiment,
     model: &FrictionModel,
     shot: &Shot,
+    assume: &Assumptions,
 ) -> ShotFit {
     let kick = shot
         .direction()
         .and_then(|d| m.readings[ix(d)].as_ref())
         .map_or(0.0, |r| r.bias_n);
-    let path = simulate_shot(model, exp, shot, horizon_s(m, shot), kick);
+    let path = simulate_shot(model, exp, shot, horizon_s(m, shot), kick, assume);
     let tau_s = align(m, shot, &path);
     ShotFit { tau_s, path }
 }
@@ -297,12 +357,16 @@ fn add_reading(
     model: &FrictionModel,
     shot: &Shot,
     tau: f64,
+    assume: &Assumptions,
 ) {
     if let (ShotStart::Breakaway { x_m, direction, .. }, Some(u)) = (shot.start, shot.force_at(tau))
     {
         let bias = m.readings[ix(direction)].as_ref().map_or(0.0, |r| r.bias_n);
         let s = &mut sums[ix(direction)];
-        s.0 += u - (breakaway_force_n(model, exp, x_m, direction) - direction.sign() * bias);
+        let k = ix(direction);
+        let predicted = breakaway_force_n(model, exp, x_m, direction, assume)
+            + direction.sign() * assume.reading_shift_n[k];
+        s.0 += u - (predicted - direction.sign() * bias);
         s.1 += 1;
     }
 }
@@ -336,12 +400,23 @@ pub(crate) fn residuals(
     model: &FrictionModel,
     which: Shots,
 ) -> Vec<f64> {
+    residuals_assuming(m, exp, model, which, &Assumptions::NONE)
+}
+
+/// [`residuals`] under shifted [`Assumptions`].
+pub(crate) fn residuals_assuming(
+    m: &Measured,
+    exp: &Experiment,
+    model: &FrictionModel,
+    which: Shots,
+    assume: &Assumptions,
+) -> Vec<f64> {
     let mut out = Vec::with_capacity(m.x.len().min(1 << 20));
     let mut sums: ReadingSums = [(0.0, 0); 2];
     for shot in m.shots.iter().filter(|s| takes(which, s)) {
-        let f = fit_shot(m, exp, model, shot);
+        let f = fit_shot(m, exp, model, shot, assume);
         shot_residuals(m, shot, &f, &mut out);
-        add_reading(&mut sums, m, exp, model, shot, f.tau_s);
+        add_reading(&mut sums, m, exp, model, shot, f.tau_s, assume);
     }
     for d in [Direction::Positive, Direction::Negative] {
         out.extend(reading_residual(m, &sums, d));
@@ -355,14 +430,15 @@ pub(crate) fn pass(
     m: &Measured,
     exp: &Experiment,
     model: &FrictionModel,
+    assume: &Assumptions,
 ) -> (Vec<ShotFit>, [Option<f64>; 2]) {
     let mut sums: ReadingSums = [(0.0, 0); 2];
     let fits: Vec<ShotFit> = m
         .shots
         .iter()
         .map(|shot| {
-            let f = fit_shot(m, exp, model, shot);
-            add_reading(&mut sums, m, exp, model, shot, f.tau_s);
+            let f = fit_shot(m, exp, model, shot, assume);
+            add_reading(&mut sums, m, exp, model, shot, f.tau_s, assume);
             f
         })
         .collect();
@@ -407,9 +483,9 @@ mod tests {
         let exp = Experiment::table_4_10();
         let m = FrictionModel::stiction(1.744, -1.439, 1.2, -1.0, 2.0, 3.0, 0.0).unwrap();
         let q = exp.quantization.force_n;
-        let up = breakaway_force_n(&m, &exp, -0.004, Direction::Positive);
+        let up = breakaway_force_n(&m, &exp, -0.004, Direction::Positive, &Assumptions::NONE);
         assert!(up > 1.744 && up <= 1.744 + q + 1e-12, "{up}");
-        let down = breakaway_force_n(&m, &exp, 0.004, Direction::Negative);
+        let down = breakaway_force_n(&m, &exp, 0.004, Direction::Negative, &Assumptions::NONE);
         assert!(down < -1.439 && down >= -1.439 - q - 1e-12, "{down}");
     }
 
@@ -432,7 +508,7 @@ mod tests {
             force_ramp: None,
             force_noise_n: 0.0,
         };
-        let p = simulate_shot(&m, &exp, &shot, 3.0, 0.0);
+        let p = simulate_shot(&m, &exp, &shot, 3.0, 0.0, &Assumptions::NONE);
         // Moving within the first two periods: the start force is beyond Fs+.
         assert!(p.x[2] > -0.005, "{:?}", &p.x[..3]);
         assert!(p.rest_x_m() > -0.004, "rest at {}", p.rest_x_m());

@@ -33,8 +33,8 @@ fn grid(family: Family) -> Vec<[f64; 4]> {
             }
         }
         Family::Exponential => {
-            for drop in [0.08, 0.2, 0.35, 0.5] {
-                for v0 in [0.01, 0.04, 0.15] {
+            for drop in [0.08, 0.2, 0.35, 0.5, 0.7] {
+                for v0 in [0.01, 0.04, 0.15, 0.4] {
                     for b in B {
                         g.push([1.0, drop, v0, b]);
                     }

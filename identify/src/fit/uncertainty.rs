@@ -14,8 +14,14 @@ use super::params::{Kind, Spec, Z_SATURATED};
 use super::ParamEstimate;
 use crate::friction::FrictionModel;
 
-/// Step of the central differences in `z`.
-const H: f64 = 2e-3;
+/// Step of the central differences in `z`. The cost is smooth only down to
+/// the scale of the controller's quantization: a slip whose reading
+/// crosses a position quantum one period earlier kicks the force by
+/// `Kp q` and the derivative's share, so below a few per cent in `z` the
+/// cost is rough, and a finer step measures that roughness instead of the
+/// valley (on val_07 a step of 2e-3 left Levenberg-Marquardt stuck 250
+/// above the truth's chi-square; 2.5e-2 reaches below it).
+const H: f64 = 2.5e-2;
 
 /// The Jacobian of `res` at `z` (rows: residuals), by central differences;
 /// `None` where a residual vector changes length (a shot lost).
@@ -102,6 +108,24 @@ pub(crate) fn polish(
     (z, c, evals)
 }
 
+/// What the intervals are computed from, at the best point.
+#[derive(Clone, Copy)]
+pub(crate) struct AtBest<'a> {
+    /// The Jacobian of the residuals (rows: residuals).
+    pub j: Option<&'a DMatrix<f64>>,
+    /// The cost's scale, at least 1.
+    pub s2: f64,
+    pub r: &'a [f64],
+    /// The residual count of each cluster (shot or reading), in order.
+    pub clusters: &'a [usize],
+    /// Per parameter, the variance (in `z`) that the cost's own modelling
+    /// assumptions carry: see [`systematic_variance`].
+    pub systematic: Option<&'a [f64]>,
+    /// Per parameter, the `z` bounds [`walk_valley`] found (`None` within:
+    /// the valley reaches a bound), widening the linear interval.
+    pub walked: Option<&'a [Option<(f64, f64)>]>,
+}
+
 /// 95 % intervals of `spec`'s parameters at `z`, from the Jacobian `j` of
 /// the residuals there and the cost's scale `s2 = max(1, chi2/dof)` (a
 /// model that does not explain the trace to its noise gets wider intervals,
@@ -118,11 +142,17 @@ pub(crate) fn estimates(
     spec: &Spec,
     z: &[f64],
     model: &FrictionModel,
-    j: Option<&DMatrix<f64>>,
-    s2: f64,
-    r: &[f64],
-    clusters: &[usize],
+    at: &AtBest,
 ) -> Vec<ParamEstimate> {
+    let AtBest {
+        j,
+        s2,
+        r,
+        clusters,
+        systematic,
+        walked,
+    } = *at;
+    let sys = |i: usize| systematic.map_or(0.0, |v| v[i]);
     let k = spec.len();
     let vals = spec.values(z);
     let robust: Option<Vec<f64>> = j.and_then(|j| {
@@ -165,7 +195,7 @@ pub(crate) fn estimates(
                         let var = robust
                             .as_ref()
                             .map_or(model_based, |v| v[i].max(model_based));
-                        Some(var.sqrt())
+                        Some((var + sys(i)).sqrt())
                     })
                     .collect(),
                 Ok(cov) => {
@@ -178,7 +208,7 @@ pub(crate) fn estimates(
                                 .iter()
                                 .enumerate()
                                 .any(|(r, &s)| s <= 1e-10 * smax && v[(r, i)].abs() > 0.1);
-                            (!on_free).then(|| (cov[(i, i)] * s2).max(0.0).sqrt())
+                            (!on_free).then(|| ((cov[(i, i)] * s2).max(0.0) + sys(i)).sqrt())
                         })
                         .collect()
                 }
@@ -192,9 +222,26 @@ pub(crate) fn estimates(
         .enumerate()
         .map(|(i, p)| {
             let value = spec.reported(p, vals[i], model);
-            let (mut lower, mut upper, mut identifiable, mut note) = match sd[i] {
-                Some(s) if s.is_finite() => {
-                    let (za, zb) = (z[i] - 1.96 * s, z[i] + 1.96 * s);
+            let walk = walked.map(|w| w[i]);
+            let (mut lower, mut upper, mut identifiable, mut note) = match (sd[i], walk) {
+                (_, Some(None)) => {
+                    let (a, b) = (
+                        spec.reported(p, p.lo, model),
+                        spec.reported(p, p.hi, model),
+                    );
+                    (
+                        a.min(b),
+                        a.max(b),
+                        false,
+                        Some("the trace does not pin this parameter down: the cost stays within its interval threshold along a valley out to the parameter's bound".to_string()),
+                    )
+                }
+                (Some(s), walk) if s.is_finite() => {
+                    let (mut za, mut zb) = (z[i] - 1.96 * s, z[i] + 1.96 * s);
+                    if let Some(Some((lo, hi))) = walk {
+                        za = za.min(lo);
+                        zb = zb.max(hi);
+                    }
                     let (a, b) = (
                         spec.reported(p, p.value(za), model),
                         spec.reported(p, p.value(zb), model),
@@ -215,7 +262,7 @@ pub(crate) fn estimates(
                         (!ok).then(|| "the trace does not pin this parameter down: its 95 % interval spans much of the allowed range".to_string()),
                     )
                 }
-                _ => {
+                (_, _) => {
                     let (a, b) = (
                         spec.reported(p, p.lo, model),
                         spec.reported(p, p.hi, model),
@@ -252,6 +299,154 @@ pub(crate) fn estimates(
         .collect()
 }
 
+/// Probes a valley walk takes per side at most: doublings out, then
+/// bisections.
+const WALK_DOUBLINGS: usize = 6;
+const WALK_BISECTIONS: usize = 3;
+/// Probes per side at most, each of two evaluations.
+pub(crate) const WALK_PROBES: usize = WALK_DOUBLINGS + WALK_BISECTIONS;
+
+/// Where the cost rises by `threshold` along each parameter's valley: the
+/// `z` bounds per parameter, `None` where the valley reaches a bound first.
+///
+/// The Jacobian's intervals assume the cost is quadratic out to them; along
+/// the curved valleys in which a slipping curve's drop, its velocity scale
+/// and its viscous slope trade, it is not, and the cost can stay low many
+/// linear half-widths out. So each side is walked: from the linear bound,
+/// along the direction in which the other parameters follow (the
+/// covariance's column), each probe's other parameters corrected by a
+/// Gauss-Newton step on the best point's Jacobian, doubling out while the
+/// cost stays under the threshold, then bisecting. The correction is not a
+/// full refit, so the cost found is an upper bound of the profile's and
+/// the walk never ends short of where the profile would.
+pub(crate) fn walk_valley(
+    res: &dyn Fn(&[f64]) -> Option<Vec<f64>>,
+    z: &[f64],
+    cost0: f64,
+    j: &DMatrix<f64>,
+    threshold: f64,
+) -> Option<Vec<Option<(f64, f64)>>> {
+    let k = z.len();
+    let b = j.transpose() * j;
+    let cov = svd_of(&b)?
+        .pseudo_inverse(1e-10 * b.max().abs().max(f64::MIN_POSITIVE))
+        .ok()?;
+    let cost = |r: &[f64]| r.iter().map(|v| v * v).sum::<f64>();
+    let mut out = Vec::with_capacity(k);
+    for i in 0..k {
+        let cii = cov[(i, i)];
+        if !(cii > 0.0 && cii.is_finite()) {
+            out.push(None);
+            continue;
+        }
+        let others: Vec<usize> = (0..k).filter(|&c| c != i).collect();
+        let jo = j.select_columns(&others);
+        let bo = jo.transpose() * &jo;
+        let Some(bo_inv) = svd_of(&bo).and_then(|s| {
+            s.pseudo_inverse(1e-10 * bo.max().abs().max(f64::MIN_POSITIVE))
+                .ok()
+        }) else {
+            out.push(None);
+            continue;
+        };
+        let project = &bo_inv * jo.transpose();
+        let dir: Vec<f64> = (0..k).map(|c| cov[(c, i)] / cii).collect();
+        // The rise above the best cost at a distance t along the valley.
+        let rise = |t: f64| -> Option<f64> {
+            let mut zt: Vec<f64> = (0..k).map(|c| z[c] + t * dir[c]).collect();
+            if zt[i].abs() >= Z_SATURATED {
+                return None;
+            }
+            let r = res(&zt)?;
+            let mut best = cost(&r);
+            let step = &project * DVector::from_column_slice(&r);
+            for (n, &c) in others.iter().enumerate() {
+                zt[c] = (zt[c] - step[n]).clamp(-Z_SATURATED, Z_SATURATED);
+            }
+            if let Some(rc) = res(&zt) {
+                best = best.min(cost(&rc));
+            }
+            Some(best - cost0)
+        };
+        let linear = (threshold * cii).sqrt();
+        // Out once the rise reaches the threshold (to rounding: a quadratic
+        // reaches it exactly at the linear bound).
+        let out_at = threshold * (1.0 - 1e-9);
+        let side = |sign: f64| -> Option<f64> {
+            let (mut inside, mut t) = (0.0, linear);
+            let mut outside = None;
+            for _ in 0..WALK_DOUBLINGS {
+                match rise(sign * t) {
+                    None => return None,
+                    Some(d) if d >= out_at => {
+                        outside = Some(t);
+                        break;
+                    }
+                    Some(_) => {
+                        inside = t;
+                        t *= 2.0;
+                    }
+                }
+            }
+            let mut hi = outside?;
+            if inside == 0.0 {
+                // Steeper than the quadratic: keep the linear bound.
+                return Some(linear);
+            }
+            for _ in 0..WALK_BISECTIONS {
+                let mid = 0.5 * (inside + hi);
+                match rise(sign * mid) {
+                    Some(d) if d < out_at => inside = mid,
+                    Some(_) => hi = mid,
+                    None => return None,
+                }
+            }
+            Some(hi)
+        };
+        let bounds = match (side(-1.0), side(1.0)) {
+            (Some(lo), Some(hi)) => Some((z[i] - lo, z[i] + hi)),
+            _ => None,
+        };
+        out.push(bounds);
+    }
+    Some(out)
+}
+
+/// The variance per parameter (in `z`) that the cost's assumptions carry.
+/// Each entry of `shifted` holds the residuals at the fitted point with one
+/// assumption moved by its own standard uncertainty; the parameters would
+/// have moved by the Gauss-Newton step `-(JᵀJ)⁻¹ Jᵀ (r_k - r)` to follow
+/// it. A misfit of the model does not average out over shots the way the
+/// noise does, so this part does not shrink with the trace's length: it is
+/// what keeps an interval honest on a rig whose logger or quantizer the
+/// cost models only on average.
+pub(crate) fn systematic_variance(
+    j: &DMatrix<f64>,
+    r: &[f64],
+    shifted: &[Option<Vec<f64>>],
+) -> Option<Vec<f64>> {
+    let k = j.ncols();
+    if j.nrows() != r.len() {
+        return None;
+    }
+    let b = j.transpose() * j;
+    let binv = svd_of(&b)?
+        .pseudo_inverse(1e-10 * b.max().abs().max(f64::MIN_POSITIVE))
+        .ok()?;
+    let mut var = vec![0.0; k];
+    for rk in shifted.iter().flatten() {
+        if rk.len() != r.len() {
+            continue;
+        }
+        let d = DVector::from_iterator(r.len(), rk.iter().zip(r).map(|(a, b)| a - b));
+        let dz = -(&binv * (j.transpose() * d));
+        for (v, x) in var.iter_mut().zip(dz.iter()) {
+            *v += x * x;
+        }
+    }
+    Some(var)
+}
+
 /// The SVD of `m`, or `None` where it has no meaning or does not converge:
 /// nalgebra's iteration never ends on a matrix with a NaN or an infinity
 /// (a Jacobian taken where the cost blows up), so those are refused first,
@@ -279,5 +474,46 @@ mod tests {
         assert!(c < 1e-8);
         let j = jacobian(&res, &z, 3).unwrap();
         assert!((j[(2, 0)] - 1.0).abs() < 1e-9 && (j[(1, 0)]).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_curved_valley_is_walked_out_to_where_the_cost_rises() {
+        // A banana: r = (10 (z1 - z0²), z0 / 10 ... ) keeps the cost low far
+        // along z1 = z0², where the quadratic at the minimum says it rises.
+        let res = |z: &[f64]| Some(vec![10.0 * (z[1] - z[0] * z[0]), 0.1 * z[0], 0.1 * z[1]]);
+        let z = [0.0, 0.0];
+        let j = jacobian(&res, &z, 3).unwrap();
+        let w = walk_valley(&res, &z, 0.0, &j, 3.84).unwrap();
+        // Linear: |z0| < sqrt(3.84) / 0.1 ~ 19.6, past the bound of z: the
+        // walk reaches it.
+        assert!(w[0].is_none(), "{w:?}");
+        // z1 is pinned by its own residual and the valley: finite.
+        let (lo1, hi1) = w[1].expect("z1 is bounded");
+        assert!(lo1 < 0.0 && hi1 > 0.0);
+    }
+
+    #[test]
+    fn a_quadratic_cost_keeps_its_linear_interval() {
+        let res = |z: &[f64]| Some(vec![z[0] - 1.0, 2.0 * (z[1] + 0.5)]);
+        let z = [1.0, -0.5];
+        let j = jacobian(&res, &z, 2).unwrap();
+        let w = walk_valley(&res, &z, 0.0, &j, 3.84).unwrap();
+        let (lo, hi) = w[0].unwrap();
+        assert!((hi - z[0] - 3.84f64.sqrt()).abs() < 1e-6, "{hi}");
+        assert!((z[0] - lo - 3.84f64.sqrt()).abs() < 1e-6, "{lo}");
+        let (lo, hi) = w[1].unwrap();
+        assert!((hi - lo - 3.84f64.sqrt()).abs() < 1e-6, "{lo} {hi}");
+    }
+
+    #[test]
+    fn an_assumption_moves_the_parameters_by_the_refit_it_would_take() {
+        // r = z - y: shifting the data y by 0.3 in the first residual moves
+        // the least-squares z[0] by 0.3 / 2 (two residuals load on it).
+        let j = DMatrix::from_row_slice(3, 2, &[1.0, 0.0, 1.0, 0.0, 0.0, 1.0]);
+        let r = [0.0, 0.0, 0.0];
+        let shifted = [Some(vec![0.3, 0.0, 0.0]), None, Some(vec![0.0])];
+        let v = systematic_variance(&j, &r, &shifted).unwrap();
+        assert!((v[0] - 0.15f64.powi(2)).abs() < 1e-12, "{v:?}");
+        assert!(v[1].abs() < 1e-12, "{v:?}");
     }
 }

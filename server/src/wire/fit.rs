@@ -88,6 +88,10 @@ pub struct GoodnessDto {
     pub rms_path_m: f64,
     /// RMS misfit of the mean breakaway readings (N).
     pub rms_breakaway_n: f64,
+    /// The rise of chi-square that bounds a 95 % interval (3.84 times the
+    /// misfit's scale): a model within it of the fit is one the trace
+    /// cannot reject.
+    pub interval_delta_chi2: f64,
 }
 
 impl From<&Goodness> for GoodnessDto {
@@ -99,6 +103,7 @@ impl From<&Goodness> for GoodnessDto {
             rms_stick_position_m: g.rms_stick_position_m,
             rms_path_m: g.rms_path_m,
             rms_breakaway_n: g.rms_breakaway_n,
+            interval_delta_chi2: g.interval_delta_chi2,
         }
     }
 }

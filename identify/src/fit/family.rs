@@ -1,0 +1,344 @@
+//! One family's search and its report: the grid's starts, each direction
+//! searched on its own half of the parameters and of the shots, a joint
+//! polish, the static levels to their quanta, then the intervals (with the
+//! cost's own assumptions, and walked along their valleys for the chosen
+//! family).
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
+
+use crate::controller::Experiment;
+use crate::friction::Direction;
+
+use super::objective::{
+    clusters, overdispersion, residuals, residuals_assuming, sum_sq, Assumptions, Shots,
+    MAX_RESIDUAL,
+};
+use super::params::{self, Spec};
+use super::search::{nelder_mead, Budget};
+use super::shots::{ix, Measured, ShotStart};
+use super::{quantum, start, uncertainty};
+use super::{Candidate, FitOptions, Objective, ParamEstimate, StopReason};
+
+/// A point of the whole cost: `(cost, z, residuals)`.
+type Seen = (f64, Vec<f64>, Vec<f64>);
+
+/// One family's search: grid, Nelder-Mead from the best starts, polish,
+/// intervals.
+pub(super) fn fit_family(
+    obj: &Objective,
+    spec: &Spec,
+    options: &FitOptions,
+    budget: &Budget,
+    share: u64,
+) -> (Candidate, Vec<f64>) {
+    let (m, exp) = (&obj.measured, obj.exp);
+    let raw_res = |z: &[f64]| -> Option<Vec<f64>> {
+        let model = spec.model(z).ok()?;
+        Some(residuals(m, exp, &model, Shots::All))
+    };
+    let worst = MAX_RESIDUAL * MAX_RESIDUAL * m.x.len() as f64;
+    // The best point of the whole cost seen so far, with its residuals:
+    // where the budget or the clock stops the search, that is the result.
+    let seen: Mutex<Option<Seen>> = Mutex::new(None);
+    let keep = |z: &[f64], r: &[f64]| {
+        let c = sum_sq(r);
+        let mut b = seen.lock().unwrap_or_else(|e| e.into_inner());
+        if b.as_ref().is_none_or(|b| c < b.0) {
+            *b = Some((c, z.to_vec(), r.to_vec()));
+        }
+    };
+    // What the search evaluates: each run spends from the budget first.
+    let res = |z: &[f64]| -> Option<Vec<f64>> {
+        if !budget.spend() {
+            return None;
+        }
+        let r = raw_res(z)?;
+        keep(z, &r);
+        Some(r)
+    };
+    // Starts: the best grid points of each direction. The shooting cost is
+    // a smooth least-squares problem, and it separates by direction: a slip
+    // towards +x is shaped by Fs+ and the positive curve alone. So each
+    // direction is searched on its own, over its half of the parameters and
+    // its half of the shots: Levenberg-Marquardt takes each start down its
+    // valley (the slipping level, the drop, its velocity and the viscous
+    // slope trade along narrow, curved valleys that a simplex crawls along
+    // and can collapse in), Nelder-Mead searches around the best of them,
+    // and Levenberg-Marquardt finds the bottom. A joint polish over both
+    // directions and every shot (the start-up's included) ends it.
+    let n_starts = options.starts.max(1) + 3;
+    let spend = || budget.spend();
+    let (starts, scan_evals) = start::starts(m, exp, spec, n_starts, (share / 2) as usize, &spend);
+    let mut z_joint = starts[0].clone();
+    let mut iterations = 0;
+    let mut converged = true;
+    let mut evals_dir = 0;
+    let per_direction = share.saturating_sub(scan_evals).max(80) / 2;
+    // A start-up shot is shaped by both curves: a second sweep over the
+    // directions, from where the first left them, settles the coupling.
+    let sweeps = if m.shots.iter().any(|s| s.direction().is_none()) {
+        2
+    } else {
+        1
+    };
+    let plan = (0..sweeps).flat_map(|k| [(k, Direction::Positive), (k, Direction::Negative)]);
+    for (sweep, d) in plan {
+        let idx: Vec<usize> = (0..spec.len())
+            .filter(|&i| spec.params[i].kind.direction() == d)
+            .collect();
+        if idx.is_empty() || m.shots.iter().all(|s| s.direction() != Some(d)) {
+            continue;
+        }
+        let base = z_joint.clone();
+        let embed = |zd: &[f64]| {
+            let mut z = base.clone();
+            for (k, &i) in idx.iter().enumerate() {
+                z[i] = zd[k];
+            }
+            z
+        };
+        let raw_res_d = |zd: &[f64]| -> Option<Vec<f64>> {
+            let model = spec.model(&embed(zd)).ok()?;
+            Some(residuals(m, exp, &model, Shots::Breaking(d)))
+        };
+        let res_d = |zd: &[f64]| -> Option<Vec<f64>> {
+            if !budget.spend() {
+                return None;
+            }
+            raw_res_d(zd)
+        };
+        let cost_d = |zd: &[f64]| -> f64 { raw_res_d(zd).map_or(worst, |r| sum_sq(&r)) };
+        let mut best: Option<(Vec<f64>, f64)> = None;
+        let here = [z_joint.clone()];
+        let from: &[Vec<f64>] = if sweep == 0 { &starts } else { &here };
+        for z0 in from {
+            if budget.exhausted() {
+                break;
+            }
+            let zd0: Vec<f64> = idx.iter().map(|&i| z0[i]).collect();
+            let (zd, c, e) = uncertainty::polish(&res_d, &zd0, 15);
+            evals_dir += e;
+            if best.as_ref().is_none_or(|b| c < b.1) {
+                best = Some((zd, c));
+            }
+        }
+        let Some((zd, c)) = best else { continue };
+        let steps: Vec<f64> = idx
+            .iter()
+            .map(|&i| {
+                if matches!(spec.params[i].kind, params::Kind::Fs(_)) {
+                    0.05
+                } else {
+                    0.3
+                }
+            })
+            .collect();
+        let run = nelder_mead(
+            &cost_d,
+            spec.family,
+            budget,
+            zd.clone(),
+            &steps,
+            options.cost_tolerance,
+            per_direction.saturating_sub(evals_dir / 2).max(40),
+        );
+        iterations += run.iterations;
+        converged &= run.converged;
+        let (mut zd, c) = if run.cost < c {
+            (run.z, run.cost)
+        } else {
+            (zd, c)
+        };
+        if !budget.exhausted() {
+            let (zp, cp, e) = uncertainty::polish(&res_d, &zd, 10);
+            evals_dir += e;
+            if cp < c {
+                zd = zp;
+            }
+        }
+        z_joint = embed(&zd);
+    }
+    // The joint polish, where the budget allows; then the best point seen.
+    let _ = res(&z_joint);
+    if !budget.exhausted() {
+        let _ = uncertainty::polish(&res, &z_joint, 8);
+    }
+    let k = spec.len();
+    let (z, r) = match seen.into_inner().unwrap_or_else(|e| e.into_inner()) {
+        Some((_, z, r)) => (z, r),
+        None => {
+            // The budget ran out before one whole evaluation: report the
+            // best start, out of the reserve.
+            budget.report(1);
+            let r = raw_res(&z_joint).unwrap_or_default();
+            (z_joint, r)
+        }
+    };
+    // Each fitted level to the centre of an output quantum, where the
+    // search's cost is the rig's.
+    let (z, r) = if spec
+        .params
+        .iter()
+        .any(|p| matches!(p.kind, params::Kind::Fs(_)))
+    {
+        let zs = quantum::snap_levels(m, exp, spec, &z, budget);
+        budget.report(1);
+        match raw_res(&zs) {
+            Some(rs) => (zs, rs),
+            None => (z, r),
+        }
+    } else {
+        (z, r)
+    };
+    let model = spec
+        .model(&z)
+        .expect("the transforms keep parameters valid");
+    // The cost reported is the rig's (the same, but for rounding, where the
+    // levels were snapped; a level given from the sticking limits need not
+    // be a quantum's centre).
+    budget.report(1);
+    let c = sum_sq(&residuals_assuming(
+        m,
+        exp,
+        &model,
+        Shots::All,
+        &Assumptions::PHYSICS,
+    ));
+    let (parameters, c_hat) = intervals(obj, spec, &z, &r, budget, None);
+    let goodness = obj.goodness(&model, k);
+    (
+        Candidate {
+            family: spec.family,
+            model,
+            cost: c,
+            aic: c + 2.0 * k as f64,
+            parameters,
+            goodness,
+            evaluations: 0,
+            iterations,
+            overdispersion: c_hat,
+            stop_reason: budget.reason().unwrap_or(if converged {
+                StopReason::Converged
+            } else {
+                StopReason::MaxEvaluations
+            }),
+        },
+        z,
+    )
+}
+
+/// The intervals of `spec`'s parameters at `z` (residuals `r`), out of the
+/// reserve, and the overdispersion of the residuals there. `walk`: the
+/// interval threshold of the cost (`Δχ²`) out to which each parameter's
+/// valley is walked (see [`uncertainty::walk_valley`]); linear intervals
+/// only without it.
+pub(super) fn intervals(
+    obj: &Objective,
+    spec: &Spec,
+    z: &[f64],
+    r: &[f64],
+    budget: &Budget,
+    walk: Option<f64>,
+) -> (Vec<ParamEstimate>, f64) {
+    let (m, exp) = (&obj.measured, obj.exp);
+    let k = spec.len();
+    let model = spec.model(z).expect("the transforms keep parameters valid");
+    let raw_res = |z: &[f64]| -> Option<Vec<f64>> {
+        let model = spec.model(z).ok()?;
+        Some(residuals(m, exp, &model, Shots::All))
+    };
+    let c = sum_sq(r);
+    let dof = r.len().saturating_sub(k).max(1);
+    let s2 = (c / dof as f64).max(1.0);
+    budget.report(2 * k as u64 + ASSUMPTIONS as u64);
+    let j = uncertainty::jacobian(&raw_res, z, r.len());
+    let cl = clusters(m, r.len());
+    let systematic = j.as_ref().and_then(|j| {
+        let shifted: Vec<Option<Vec<f64>>> = assumption_shifts(m, exp, &Assumptions::NONE)
+            .iter()
+            .map(|a| Some(residuals_assuming(m, exp, &model, Shots::All, a)))
+            .collect();
+        uncertainty::systematic_variance(j, r, &shifted)
+    });
+    let walked = match (walk, j.as_ref()) {
+        (Some(threshold), Some(j)) => {
+            let spent = AtomicU64::new(0);
+            let counted = |z: &[f64]| {
+                spent.fetch_add(1, Ordering::Relaxed);
+                raw_res(z)
+            };
+            let w = uncertainty::walk_valley(&counted, z, c, j, threshold);
+            budget.report(spent.load(Ordering::Relaxed));
+            w
+        }
+        _ => None,
+    };
+    let at = uncertainty::AtBest {
+        j: j.as_ref(),
+        s2,
+        r,
+        clusters: &cl,
+        systematic: systematic.as_deref(),
+        walked: walked.as_deref(),
+    };
+    (
+        uncertainty::estimates(spec, z, &model, &at),
+        overdispersion(r, &cl),
+    )
+}
+
+/// The rise of chi-square (in units of the criterion's scale) that bounds
+/// a 95 % interval of one parameter.
+pub(super) const INTERVAL_DELTA_CHI2: f64 = 3.84;
+
+/// The budget walks the chosen family's intervals only where it is at
+/// least this many times what the reports and the walk take.
+pub(super) const WALK_ROOM: u64 = 5;
+
+/// Evaluations a valley walk of `k` parameters takes at most.
+pub(super) fn walk_reserve(k: usize) -> u64 {
+    (k * 2 * uncertainty::WALK_PROBES * 2) as u64
+}
+
+/// How many [`assumption_shifts`] an interval is checked against.
+pub(super) const ASSUMPTIONS: usize = 4;
+
+/// Each assumption of the cost that the trace cannot settle, moved alone by
+/// its standard uncertainty (a uniform error over its range, `w / √3` for a
+/// half-width `w`), per direction:
+/// - the controller's sum at breakaway: the output's quantum edge that the
+///   mean edge stands for lies anywhere within half a quantum of it;
+/// - the breakaway reading: the logged force is a staircase of quanta,
+///   sampled at the logger's own phase against the controller's periods,
+///   so its ramp stands anywhere within half a quantum and half a period's
+///   climb of the output the cost predicts.
+fn assumption_shifts(
+    m: &Measured,
+    exp: &Experiment,
+    base: &Assumptions,
+) -> [Assumptions; ASSUMPTIONS] {
+    let q = exp.quantization.force_n;
+    let period = exp.controller.implementation.period_s();
+    let climb = |d: Direction| {
+        let steps: Vec<f64> = m
+            .shots
+            .iter()
+            .filter_map(|s| match s.start {
+                ShotStart::Breakaway { x_m, direction, .. } if direction == d => {
+                    Some((exp.controller.gains.ki * x_m * period).abs())
+                }
+                _ => None,
+            })
+            .collect();
+        steps.iter().sum::<f64>() / steps.len().max(1) as f64
+    };
+    let uniform = |w: f64| w / 3f64.sqrt();
+    let mut out = [*base; ASSUMPTIONS];
+    for d in [Direction::Positive, Direction::Negative] {
+        let k = ix(d);
+        out[k].sum_shift_n[k] = uniform(0.5 * q);
+        out[2 + k].reading_shift_n[k] = uniform(0.5 * (q + climb(d)));
+    }
+    out
+}
