@@ -17,6 +17,7 @@ use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, FitProgress, Stat
 use identify::friction::{Direction, Family, FrictionModel};
 use identify::simulate::{simulate, Record, SimOptions};
 use identify::synthetic::{rig_trace, LoggerOptions};
+use identify::trace::Trace;
 
 fn rig() -> Experiment {
     Experiment::table_4_10()
@@ -48,16 +49,13 @@ fn curve_rms_frac(a: &FrictionModel, b: &FrictionModel, vp: f64, vm: f64) -> (f6
     (frac(Direction::Positive, vp), frac(Direction::Negative, vm))
 }
 
-fn recover(
-    truth: FrictionModel,
-    log_hz: f64,
-    start_on_cycle: bool,
-    levels: StaticLevels,
-) -> (identify::fit::FitReport, f64, f64) {
+/// The rig's 240 s log of `truth` (from 30 s on, when on the cycle) with
+/// both noises, and the experiment a fit of it is told about.
+fn rig_log(truth: &FrictionModel, log_hz: f64, start_on_cycle: bool) -> (Trace, Experiment) {
     let exp = rig();
     let skip = if start_on_cycle { 30.0 } else { 0.0 };
     let tr = rig_trace(
-        &truth,
+        truth,
         &exp,
         &LoggerOptions {
             noise_m: 5e-5,
@@ -73,6 +71,18 @@ fn recover(
     } else {
         exp
     };
+    (tr, exp_fit)
+}
+
+fn recover(
+    truth: FrictionModel,
+    log_hz: f64,
+    start_on_cycle: bool,
+    levels: StaticLevels,
+) -> (identify::fit::FitReport, f64, f64) {
+    let exp = rig();
+    let skip = if start_on_cycle { 30.0 } else { 0.0 };
+    let (tr, exp_fit) = rig_log(&truth, log_hz, start_on_cycle);
     let cancel = AtomicBool::new(false);
     let quiet = |_: &FitProgress| {};
     let opts = FitOptions {
@@ -323,4 +333,28 @@ fn coulomb_from_the_start_up_at_100_hz() {
     assert_eq!(rec.0.family, Family::Coulomb);
     assert_estimates(&truth, &rec);
     assert_intervals_cover(&truth, &rec.0);
+}
+
+/// A fit with fitted levels ends with each at the centre of its output
+/// quantum, where the search's smooth cost is the rig's own: the reported
+/// chi-square is then what `evaluate` gives the reported model.
+#[test]
+fn fitted_levels_sit_at_quantum_centres_and_the_cost_is_the_rigs() {
+    let (rep, _, _) = stiction_100_hz_fitted();
+    let q = rig().quantization.force_n;
+    for fs in [rep.model.fs_plus_n(), rep.model.fs_minus_n()] {
+        let k = fs / q - 0.5;
+        assert!(
+            (k - k.round()).abs() < 1e-6,
+            "{fs} is {k} quanta from a centre"
+        );
+    }
+    let (tr, exp) = rig_log(&stiction(), 100.0, true);
+    let e = identify::fit::evaluate(&tr, &exp, &rep.model).unwrap();
+    assert!(
+        (e.chi2 - rep.cost).abs() <= 1e-6 * rep.cost,
+        "evaluate {} vs the fit's {}",
+        e.chi2,
+        rep.cost
+    );
 }

@@ -16,7 +16,7 @@ use super::objective::{
 };
 use super::params::{self, Spec};
 use super::search::{nelder_mead, Budget};
-use super::shots::{ix, Measured, ShotStart};
+use super::shots::{ix, Measured};
 use super::{quantum, start, uncertainty};
 use super::{Candidate, FitOptions, Objective, ParamEstimate, StopReason};
 
@@ -319,20 +319,7 @@ fn assumption_shifts(
     base: &Assumptions,
 ) -> [Assumptions; ASSUMPTIONS] {
     let q = exp.quantization.force_n;
-    let period = exp.controller.implementation.period_s();
-    let climb = |d: Direction| {
-        let steps: Vec<f64> = m
-            .shots
-            .iter()
-            .filter_map(|s| match s.start {
-                ShotStart::Breakaway { x_m, direction, .. } if direction == d => {
-                    Some((exp.controller.gains.ki * x_m * period).abs())
-                }
-                _ => None,
-            })
-            .collect();
-        steps.iter().sum::<f64>() / steps.len().max(1) as f64
-    };
+    let climb = |d: Direction| m.readings[ix(d)].as_ref().map_or(0.0, |r| r.climb_n);
     let uniform = |w: f64| w / 3f64.sqrt();
     let mut out = [*base; ASSUMPTIONS];
     for d in [Direction::Positive, Direction::Negative] {

@@ -78,6 +78,9 @@ pub(crate) struct Readings {
     /// How far short of the level the readings fall on average (N, a
     /// magnitude): see [`first_passage_bias_n`].
     pub bias_n: f64,
+    /// The force's climb per controller period over the sticks that end in
+    /// a shot, on average (N, a magnitude).
+    pub climb_n: f64,
 }
 
 impl Readings {
@@ -246,6 +249,7 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
                 .sum::<f64>()
                 / mine.len() as f64;
             r.bias_n = first_passage_bias_n(sigma, climb * memory);
+            r.climb_n = climb;
             // The bias is modelled, not measured: a quarter of it is left
             // as a systematic uncertainty of the level.
             r.stderr_n = r.stderr_n.hypot(0.25 * r.bias_n);
@@ -358,6 +362,7 @@ fn readings(a: &TraceAnalysis, exp: &Experiment, d: Direction) -> Option<Reading
         sticks,
         stderr_n: var.sqrt().max(floor) / n.sqrt(),
         bias_n: 0.0,
+        climb_n: 0.0,
     })
 }
 
