@@ -255,7 +255,7 @@ pub(super) fn intervals(
     let j = uncertainty::jacobian(&raw_res, z, r.len());
     let cl = clusters(m, r.len());
     let systematic = j.as_ref().and_then(|j| {
-        let shifted: Vec<Option<Vec<f64>>> = assumption_shifts(m, exp, &Assumptions::NONE)
+        let shifted: Vec<Option<Vec<f64>>> = assumption_shifts(m, exp)
             .iter()
             .map(|a| Some(residuals_assuming(m, exp, &model, Shots::All, a)))
             .collect();
@@ -313,15 +313,11 @@ pub(super) const ASSUMPTIONS: usize = 4;
 ///   sampled at the logger's own phase against the controller's periods,
 ///   so its ramp stands anywhere within half a quantum and half a period's
 ///   climb of the output the cost predicts.
-fn assumption_shifts(
-    m: &Measured,
-    exp: &Experiment,
-    base: &Assumptions,
-) -> [Assumptions; ASSUMPTIONS] {
+fn assumption_shifts(m: &Measured, exp: &Experiment) -> [Assumptions; ASSUMPTIONS] {
     let q = exp.quantization.force_n;
     let climb = |d: Direction| m.readings[ix(d)].as_ref().map_or(0.0, |r| r.climb_n);
     let uniform = |w: f64| w / 3f64.sqrt();
-    let mut out = [*base; ASSUMPTIONS];
+    let mut out = [Assumptions::NONE; ASSUMPTIONS];
     for d in [Direction::Positive, Direction::Negative] {
         let k = ix(d);
         out[k].sum_shift_n[k] = uniform(0.5 * q);

@@ -9,7 +9,7 @@
 use identify::friction::FrictionModel;
 use plotters::prelude::*;
 
-use super::style::{self, extent, fmt_tick, padded};
+use super::style::{self, extent, padded};
 use super::{err, svg, PlotError};
 
 /// Velocities sampled per direction: few enough that each segment spans
@@ -88,16 +88,7 @@ pub fn figure(
             .y_label_area_size(72)
             .build_cartesian_2d(vlo..vhi, flo..fhi)
             .map_err(err)?;
-        c.configure_mesh()
-            .x_desc("velocity v (m/s)")
-            .y_desc("friction force F (N)")
-            .label_style(style::tick())
-            .axis_desc_style(style::label())
-            .x_label_formatter(&fmt_tick)
-            .y_label_formatter(&fmt_tick)
-            .light_line_style(WHITE)
-            .draw()
-            .map_err(err)?;
+        style::draw_mesh(&mut c, "velocity v (m/s)", "friction force F (N)")?;
         c.draw_series(LineSeries::new(
             [(vlo, 0.0), (vhi, 0.0)],
             style::line(style::GUIDE, 1),

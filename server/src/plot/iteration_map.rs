@@ -7,7 +7,7 @@
 use identify::limit_cycle::LimitCyclePrediction;
 use plotters::prelude::*;
 
-use super::style::{self, extent, fmt_tick, padded};
+use super::style::{self, extent, padded};
 use super::{err, svg, PlotError};
 
 pub fn figure(p: &LimitCyclePrediction) -> Result<String, PlotError> {
@@ -37,16 +37,11 @@ pub fn figure(p: &LimitCyclePrediction) -> Result<String, PlotError> {
             .y_label_area_size(72)
             .build_cartesian_2d(lo..hi, lo..hi)
             .map_err(err)?;
-        c.configure_mesh()
-            .x_desc("stick position x_i (m)")
-            .y_desc("next stick position x_i+1 (m)")
-            .label_style(style::tick())
-            .axis_desc_style(style::label())
-            .x_label_formatter(&fmt_tick)
-            .y_label_formatter(&fmt_tick)
-            .light_line_style(WHITE)
-            .draw()
-            .map_err(err)?;
+        style::draw_mesh(
+            &mut c,
+            "stick position x_i (m)",
+            "next stick position x_i+1 (m)",
+        )?;
         c.draw_series(DashedLineSeries::new(
             [(lo, lo), (hi, hi)],
             8,

@@ -8,7 +8,7 @@
 use identify::static_friction::{LevelEstimate, StaticFrictionEstimate, StickingLimit};
 use plotters::prelude::*;
 
-use super::style::{self, extent, fmt_tick, padded};
+use super::style::{self, extent, padded};
 use super::{err, svg, PlotError};
 
 pub fn figure(rows: &[StickingLimit], est: &StaticFrictionEstimate) -> Result<String, PlotError> {
@@ -33,16 +33,11 @@ pub fn figure(rows: &[StickingLimit], est: &StaticFrictionEstimate) -> Result<St
             .y_label_area_size(72)
             .build_cartesian_2d(klo..khi, flo..fhi)
             .map_err(err)?;
-        c.configure_mesh()
-            .x_desc("proportional gain Kp (N/m)")
-            .y_desc("static friction level (N)")
-            .label_style(style::tick())
-            .axis_desc_style(style::label())
-            .x_label_formatter(&fmt_tick)
-            .y_label_formatter(&fmt_tick)
-            .light_line_style(WHITE)
-            .draw()
-            .map_err(err)?;
+        style::draw_mesh(
+            &mut c,
+            "proportional gain Kp (N/m)",
+            "static friction level (N)",
+        )?;
         c.draw_series(LineSeries::new(
             [(klo, 0.0), (khi, 0.0)],
             style::line(style::GUIDE, 1),

@@ -3,6 +3,7 @@
 //! red...), so a reader who learned one figure can read the next, plus the
 //! fonts, sizes and small drawing helpers.
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
@@ -71,6 +72,29 @@ pub fn legend_area(c: RGBAColor) -> impl Fn((i32, i32)) -> Rectangle<(i32, i32)>
 /// The legend swatch of a marker.
 pub fn legend_dot(c: RGBColor) -> impl Fn((i32, i32)) -> Circle<(i32, i32), i32> {
     move |(x, y)| Circle::new((x + 9, y), 4, c.filled())
+}
+
+/// The mesh every figure draws: the axis descriptions, small ticks printed
+/// by [`fmt_tick`], no light grid lines.
+pub fn draw_mesh<'a, DB>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    x_desc: &str,
+    y_desc: &str,
+) -> Result<(), super::PlotError>
+where
+    DB: DrawingBackend + 'a,
+{
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .label_style(tick())
+        .axis_desc_style(label())
+        .x_label_formatter(&fmt_tick)
+        .y_label_formatter(&fmt_tick)
+        .light_line_style(WHITE)
+        .draw()
+        .map_err(super::err)
 }
 
 /// The legend every figure draws: small type on a light box, at `at`.

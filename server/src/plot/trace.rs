@@ -8,7 +8,7 @@ use identify::friction::FrictionModel;
 use identify::trace::{Trace, TraceAnalysis};
 use plotters::prelude::*;
 
-use super::style::{self, decimate, extent, fmt_tick, padded};
+use super::style::{self, decimate, extent, padded};
 use super::{err, svg, PlotError};
 
 /// Points per series: enough for the eye at 900 px.
@@ -55,16 +55,7 @@ pub fn figure(
             .y_label_area_size(72)
             .build_cartesian_2d(t0..t1, xlo..xhi)
             .map_err(err)?;
-        cx.configure_mesh()
-            .x_desc("time t (s)")
-            .y_desc("position x (m)")
-            .label_style(style::tick())
-            .axis_desc_style(style::label())
-            .x_label_formatter(&fmt_tick)
-            .y_label_formatter(&fmt_tick)
-            .light_line_style(WHITE)
-            .draw()
-            .map_err(err)?;
+        style::draw_mesh(&mut cx, "time t (s)", "position x (m)")?;
         cx.draw_series(stick_rects(analysis, (xlo, xhi)))
             .map_err(err)?;
         cx.draw_series(LineSeries::new(
@@ -97,16 +88,7 @@ pub fn figure(
             .y_label_area_size(72)
             .build_cartesian_2d(t0..t1, ulo..uhi)
             .map_err(err)?;
-        cu.configure_mesh()
-            .x_desc("time t (s)")
-            .y_desc("control force u (N)")
-            .label_style(style::tick())
-            .axis_desc_style(style::label())
-            .x_label_formatter(&fmt_tick)
-            .y_label_formatter(&fmt_tick)
-            .light_line_style(WHITE)
-            .draw()
-            .map_err(err)?;
+        style::draw_mesh(&mut cu, "time t (s)", "control force u (N)")?;
         cu.draw_series(stick_rects(analysis, (ulo, uhi)))
             .map_err(err)?
             .label("stick (at rest)")

@@ -98,16 +98,7 @@ pub fn figure(r: &Runs) -> Result<String, PlotError> {
             .y_label_area_size(72)
             .build_cartesian_2d(0.0..t1, xlo..xhi)
             .map_err(err)?;
-        cx.configure_mesh()
-            .x_desc("time t (s)")
-            .y_desc("position x (m)")
-            .label_style(style::tick())
-            .axis_desc_style(style::label())
-            .x_label_formatter(&fmt_tick)
-            .y_label_formatter(&fmt_tick)
-            .light_line_style(WHITE)
-            .draw()
-            .map_err(err)?;
+        style::draw_mesh(&mut cx, "time t (s)", "position x (m)")?;
         cx.draw_series(std::iter::once(Rectangle::new(
             [(0.0, r.pd_band_m.0), (t1, r.pd_band_m.1)],
             style::STICK.filled(),
@@ -149,16 +140,7 @@ pub fn figure(r: &Runs) -> Result<String, PlotError> {
             .y_label_area_size(72)
             .build_cartesian_2d(0.0..t1, ulo..uhi)
             .map_err(err)?;
-        cu.configure_mesh()
-            .x_desc("time t (s)")
-            .y_desc("control force u (N)")
-            .label_style(style::tick())
-            .axis_desc_style(style::label())
-            .x_label_formatter(&fmt_tick)
-            .y_label_formatter(&fmt_tick)
-            .light_line_style(WHITE)
-            .draw()
-            .map_err(err)?;
+        style::draw_mesh(&mut cu, "time t (s)", "control force u (N)")?;
         for &(name, colour, traj) in &series {
             let pts: Vec<(f64, f64)> = traj
                 .t_s
