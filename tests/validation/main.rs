@@ -279,13 +279,6 @@ macro_rules! within_limits {
             assert_within_limits(stringify!($name));
         }
     )*};
-    ($($name:ident: $why:literal),*) => {$(
-        #[test]
-        #[ignore = $why]
-        fn $name() {
-            assert_within_limits(stringify!($name));
-        }
-    )*};
 }
 
 within_limits!(
