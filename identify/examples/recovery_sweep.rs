@@ -80,6 +80,7 @@ fn main() {
                 StaticLevels::Fixed {
                     fs_plus_n: 1.744,
                     fs_minus_n: -1.439,
+                    uncertainty_n: [0.0; 2],
                 }
             } else {
                 StaticLevels::Fitted

@@ -253,6 +253,43 @@ pub struct ControllerConfig {
 const MAX_GAIN: f64 = 1e6;
 
 impl ControllerConfig {
+    /// The RMS of the output sum per unit RMS of white noise on the
+    /// position reading (N/m): `Kp e + Kd de` through the sampled law's
+    /// filters (the integral's slow walk left out, as a stick's force ramp
+    /// takes it up); `Kp` for the continuous law, whose derivative is read
+    /// from the velocity.
+    pub fn reading_noise_gain(&self) -> f64 {
+        let Gains { kp, kd, .. } = self.gains;
+        match self.implementation {
+            Implementation::Continuous { .. } => kp,
+            Implementation::Sampled {
+                rate_hz,
+                position_filter_samples,
+                derivative_filter_samples,
+            } => {
+                let (a_p, a_d) = (
+                    1.0 / (1.0 + position_filter_samples),
+                    1.0 / (1.0 + derivative_filter_samples),
+                );
+                // The impulse response of one reading, summed in squares
+                // until it has died away.
+                let (mut e, mut de, mut sum) = (0.0_f64, 0.0_f64, 0.0);
+                for k in 0..100_000 {
+                    let raw = if k == 0 { 1.0 } else { 0.0 };
+                    let e1 = a_p * raw + (1.0 - a_p) * e;
+                    de = a_d * (e1 - e) * rate_hz + (1.0 - a_d) * de;
+                    e = e1;
+                    let y = kp * e + kd * de;
+                    sum += y * y;
+                    if k > 10 && y.abs() < 1e-12 * sum.sqrt() {
+                        break;
+                    }
+                }
+                sum.sqrt()
+            }
+        }
+    }
+
     pub fn new(
         law: Law,
         gains: Gains,
@@ -508,6 +545,41 @@ mod threshold_tests {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_reading_noise_gain_is_the_laws_impulse_response() {
+        let gains = Gains {
+            kp: 20.0,
+            kd: 0.5,
+            ki: 40.0,
+        };
+        let unfiltered = Implementation::Sampled {
+            rate_hz: 200.0,
+            position_filter_samples: 0.0,
+            derivative_filter_samples: 0.0,
+        };
+        let c = ControllerConfig::new(Law::Pid, gains, unfiltered, None).unwrap();
+        // One reading: Kp + Kd/T now, -Kd/T a period later.
+        let expect = ((20.0f64 + 100.0).powi(2) + 100.0f64.powi(2)).sqrt();
+        assert!((c.reading_noise_gain() - expect).abs() < 1e-9);
+        // Filters only take noise out.
+        let filtered = Implementation::Sampled {
+            rate_hz: 200.0,
+            position_filter_samples: 2.0,
+            derivative_filter_samples: 8.0,
+        };
+        let f = ControllerConfig::new(Law::Pid, gains, filtered, None).unwrap();
+        assert!(f.reading_noise_gain() < c.reading_noise_gain());
+        assert!(f.reading_noise_gain() > 0.0);
+        let cont = ControllerConfig::new(
+            Law::Pid,
+            gains,
+            Implementation::Continuous { step_s: 1e-4 },
+            None,
+        )
+        .unwrap();
+        assert_eq!(cont.reading_noise_gain(), 20.0);
+    }
 
     #[test]
     fn fast_floor_and_round_match_std_bit_for_bit() {

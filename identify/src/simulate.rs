@@ -54,6 +54,66 @@ pub struct ControllerState {
     de: f64,
     integ: f64,
     started: bool,
+    dither: Dither,
+}
+
+/// The rig's A/D noise as the controller's quantizers see it on average:
+/// Gaussian noise of a fraction of a quantum or more before a quantizer
+/// smooths its staircase into the line plus a ripple, each harmonic of the
+/// sawtooth damped by `exp(-2π² k² σ² / q²)`. A fit that simulates the mean
+/// behaviour of a noisy rig uses these instead of the hard quantizers: the
+/// hard ones make the simulated path jump wherever a reading flips one
+/// period earlier, a roughness of the cost (tens in chi-square on a long
+/// log) that the rig, whose reading flickers anyway, does not have.
+#[derive(Debug, Clone, Copy, Default)]
+struct Dither {
+    /// Per harmonic `k = 1..=HARMONICS`, the damping of the reading's and
+    /// of the output's sawtooth; `None` for a quantizer left hard.
+    reading: Option<[f64; HARMONICS]>,
+    output: Option<[f64; HARMONICS]>,
+}
+
+const HARMONICS: usize = 4;
+
+/// The damping below which a harmonic of the ripple is left out.
+const RIPPLE_FLOOR: f64 = 1e-3;
+
+/// Noise below this fraction of a quantum leaves the quantizer hard: the
+/// few harmonics kept no longer describe its staircase.
+pub const DITHER_MIN_QUANTA: f64 = 0.2;
+
+fn damping(sd: f64, q: f64) -> Option<[f64; HARMONICS]> {
+    (q > 0.0 && sd >= DITHER_MIN_QUANTA * q).then(|| {
+        let r = sd / q;
+        std::array::from_fn(|i| {
+            let k = (i + 1) as f64;
+            (-2.0 * std::f64::consts::PI.powi(2) * k * k * r * r).exp()
+        })
+    })
+}
+
+/// `E[q round((y + n) / q)]` for `n ~ N(0, σ²)`, from the sawtooth's
+/// Fourier series `round(t) - t = Σ (-1)^k sin(2πkt) / (πk)`.
+#[inline]
+fn expected_nearest(q: f64, y: f64, damp: &[f64; HARMONICS]) -> f64 {
+    // A harmonic damped below RIPPLE_FLOOR moves the expectation by less
+    // than a three-thousandth of a quantum: with 0.45 quantum of noise or
+    // more, all are, and the quantizer is the line.
+    if damp[0] < RIPPLE_FLOOR {
+        return y;
+    }
+    let theta = 2.0 * std::f64::consts::PI * (y / q);
+    let (s1, c1) = theta.sin_cos();
+    // sin(kθ) by the recurrence sin((k+1)θ) = 2 cos θ sin(kθ) - sin((k-1)θ).
+    let (mut prev, mut cur) = (0.0, s1);
+    let mut ripple = 0.0;
+    for (i, d) in damp.iter().take_while(|&&d| d >= RIPPLE_FLOOR).enumerate() {
+        let k = (i + 1) as f64;
+        let sign = if i % 2 == 0 { -1.0 } else { 1.0 };
+        ripple += sign * d * cur / (std::f64::consts::PI * k);
+        (prev, cur) = (cur, 2.0 * c1 * cur - prev);
+    }
+    y + q * ripple
 }
 
 impl ControllerState {
@@ -94,6 +154,35 @@ impl ControllerState {
             de: 0.0,
             integ: 0.0,
             started: false,
+            dither: Dither::default(),
+        }
+    }
+
+    /// Makes the quantizers the expectations of a rig whose position
+    /// reading carries A/D noise of `reading_sd_m` (m) and whose output sum
+    /// carries the noise that reaches it, `output_sd_n` (N): see
+    /// [`Dither`]. A quantizer whose noise is below
+    /// [`DITHER_MIN_QUANTA`] of its quantum stays hard; zero noise on both
+    /// restores the hard quantizers.
+    pub fn set_dither(&mut self, reading_sd_m: f64, output_sd_n: f64) -> Result<()> {
+        for (name, v) in [("reading_sd_m", reading_sd_m), ("output_sd_n", output_sd_n)] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(crate::Error::param(name, ">= 0 and finite", v));
+            }
+        }
+        self.dither = Dither {
+            reading: damping(reading_sd_m, self.pos_res),
+            output: damping(output_sd_n, self.force_res),
+        };
+        Ok(())
+    }
+
+    /// The position the controller reads at `x_m`.
+    #[inline]
+    pub fn reading_m(&self, x_m: f64) -> f64 {
+        match &self.dither.reading {
+            Some(d) => expected_nearest(self.pos_res, x_m, d),
+            None => quantize_nearest(self.pos_res, x_m),
         }
     }
 
@@ -101,7 +190,7 @@ impl ControllerState {
     /// at `x_m` with output `u_n`: the integrator is recovered from the force
     /// (`u = Kp e + Ki ∫e` at rest), the filters from the reading.
     pub fn set_at_rest(&mut self, x_m: f64, u_n: f64) {
-        let e = -quantize_nearest(self.pos_res, x_m);
+        let e = -self.reading_m(x_m);
         self.e = e;
         self.de = 0.0;
         self.integ = if self.ki > 0.0 {
@@ -128,7 +217,7 @@ impl ControllerState {
     /// Computes the force for the next period from the true state.
     #[inline]
     pub fn update(&mut self, x_m: f64, v_mps: f64) -> f64 {
-        let x_meas = quantize_nearest(self.pos_res, x_m);
+        let x_meas = self.reading_m(x_m);
         let (e, de) = if self.sampled {
             let raw = -x_meas;
             if self.started {
@@ -189,11 +278,18 @@ impl ControllerState {
                 }
             }
         };
-        quantize_output(
-            self.force_res,
-            u.clamp(-self.limit, self.limit),
-            self.rounding,
-        )
+        let u = u.clamp(-self.limit, self.limit);
+        match &self.dither.output {
+            Some(d) => {
+                // floor(t) = round(t - 1/2) wherever it matters.
+                let shift = match self.rounding {
+                    crate::controller::Rounding::Nearest => 0.0,
+                    crate::controller::Rounding::Floor => 0.5 * self.force_res,
+                };
+                expected_nearest(self.force_res, u - shift, d)
+            }
+            _ => quantize_output(self.force_res, u, self.rounding),
+        }
     }
 
     /// With the mass held still at `x_m`, is the controller settled, so that
@@ -203,7 +299,7 @@ impl ControllerState {
         if !self.started {
             return false;
         }
-        let raw = -quantize_nearest(self.pos_res, x_m);
+        let raw = -self.reading_m(x_m);
         if self.sampled {
             let e = self.a_p * raw + (1.0 - self.a_p) * self.e;
             let de = self.a_d * (e - self.e) / self.period + (1.0 - self.a_d) * self.de;
@@ -616,6 +712,59 @@ pub fn run(sim: &mut Simulator, options: &SimOptions) -> Trajectory {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `E[q round((y + n) / q)]` exactly: each level `j q` weighed by the
+    /// Gaussian's mass between its rounding edges.
+    fn gaussian_expectation(q: f64, y: f64, sd: f64) -> f64 {
+        let phi = |x: f64| 0.5 * statrs::function::erf::erfc(-x / std::f64::consts::SQRT_2);
+        let centre = (y / q).round() as i64;
+        (centre - 20..=centre + 20)
+            .map(|j| {
+                let (lo, hi) = ((j as f64 - 0.5) * q, (j as f64 + 0.5) * q);
+                j as f64 * q * (phi((hi - y) / sd) - phi((lo - y) / sd))
+            })
+            .sum()
+    }
+
+    #[test]
+    fn a_dithered_quantizer_is_the_gaussian_expectation_of_the_hard_one() {
+        let q = 2.45e-4;
+        for r in [0.2, 0.3, 0.5] {
+            let damp = damping(r * q, q).expect("above the dither floor");
+            for k in 0..40 {
+                let y = -3.0 * q + k as f64 * 0.1537 * q;
+                let (got, want) = (
+                    expected_nearest(q, y, &damp),
+                    gaussian_expectation(q, y, r * q),
+                );
+                // The harmonics left out (damped below RIPPLE_FLOOR, and
+                // past the fourth) are each below RIPPLE_FLOOR / π of a
+                // quantum.
+                assert!(
+                    (got - want).abs() < 2.0 * RIPPLE_FLOOR / std::f64::consts::PI * q,
+                    "r {r} y {y}: {got} vs {want}"
+                );
+            }
+        }
+        assert!(
+            damping(0.1 * q, q).is_none(),
+            "below the floor the quantizer stays hard"
+        );
+    }
+
+    #[test]
+    fn a_controller_without_noise_keeps_its_hard_quantizers() {
+        let exp = Experiment::table_4_10();
+        let mut c = ControllerState::new(&exp);
+        let q = exp.quantization.position_m;
+        assert_eq!(c.reading_m(0.3 * q), 0.0);
+        c.set_dither(0.0, 0.0).unwrap();
+        assert_eq!(c.reading_m(0.3 * q), 0.0);
+        c.set_dither(0.5 * q, 0.0).unwrap();
+        assert!((c.reading_m(0.3 * q) - 0.3 * q).abs() < 0.01 * q);
+        assert!(c.set_dither(-1.0, 0.0).is_err());
+        assert!(c.set_dither(0.0, f64::NAN).is_err());
+    }
     use crate::controller::Experiment;
 
     /// Per-period forces of a run, stepping every period or skipping sticks.

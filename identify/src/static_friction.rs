@@ -174,6 +174,19 @@ pub struct LevelEstimate {
     pub gain_trend: Option<Trend>,
 }
 
+impl LevelEstimate {
+    /// The standard uncertainty of `level_n` as the rig's true limit (N):
+    /// its standard error, and the operator's inset. An operator stops a
+    /// little inside the limit, so the limit lies anywhere between the
+    /// level and its bound, beyond which nearly no level is met; as a
+    /// uniform error over that span, its root mean square from the level is
+    /// `|bound - level| / √3`.
+    pub fn standard_uncertainty_n(&self) -> f64 {
+        let inset = (self.bound_n - self.level_n).abs();
+        (self.stderr_n.powi(2) + inset * inset / 3.0).sqrt()
+    }
+}
+
 /// Both static levels, from `rows` sticking-limit rows.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StaticFrictionEstimate {
@@ -475,6 +488,18 @@ fn estimate_level(side: &Side, kp: &[f64], o: &EstimateOptions) -> Result<LevelE
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_levels_standard_uncertainty_spans_it_to_its_bound() {
+        let rows = table_3_1();
+        let e = estimate(&rows, &EstimateOptions::default()).unwrap();
+        for l in [&e.fs_plus, &e.fs_minus] {
+            let u = l.standard_uncertainty_n();
+            let inset = (l.bound_n - l.level_n).abs() / 3f64.sqrt();
+            assert!(u >= inset && u >= l.stderr_n, "{u} {inset} {}", l.stderr_n);
+            assert!(u <= inset + l.stderr_n + 1e-15);
+        }
+    }
 
     /// The repository's copy of Table 3.1 (`kp,x_low,x_high`).
     fn table_3_1() -> Vec<StickingLimit> {

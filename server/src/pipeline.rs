@@ -206,6 +206,10 @@ pub fn identify_rig(
         Some(s) => StaticLevels::Fixed {
             fs_plus_n: s.fs_plus.level_n,
             fs_minus_n: s.fs_minus.level_n,
+            uncertainty_n: [
+                s.fs_plus.standard_uncertainty_n(),
+                s.fs_minus.standard_uncertainty_n(),
+            ],
         },
         None => StaticLevels::Fitted,
     };

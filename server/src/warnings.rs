@@ -102,14 +102,21 @@ fn weak_family_choice(aics: &[(&str, f64)]) -> Option<WarningDto> {
         return None;
     };
     let margin = b - a;
-    (margin.is_finite() && margin < WEAK_AIC_MARGIN).then(|| {
-        WarningDto::new(
-            WarningCode::WeakFamilyChoice,
+    (margin.is_finite() && margin.abs() < WEAK_AIC_MARGIN).then(|| {
+        let text = if margin >= 0.0 {
             format!(
                 "{best} was chosen over {next} by an AIC margin of {margin:.2} (below \
                  {WEAK_AIC_MARGIN} is weak): the trace hardly tells the two apart"
-            ),
-        )
+            )
+        } else {
+            format!(
+                "{best} was chosen over {next}, whose AIC is lower by only {:.2} (below \
+                 {WEAK_AIC_MARGIN} is weak): the trace hardly tells the two apart, and the \
+                 family with fewer parameters is kept",
+                -margin
+            )
+        };
+        WarningDto::new(WarningCode::WeakFamilyChoice, text)
     })
 }
 
@@ -234,6 +241,9 @@ mod tests {
                 .contains("exponential was chosen over coulomb by an AIC margin of 1.40"),
             "{w}"
         );
+        let w = weak_family_choice(&[("coulomb", 258.3), ("stiction", 258.0)]).unwrap();
+        assert!(w.message.contains("lower by only 0.30"), "{}", w.message);
+        assert!(weak_family_choice(&[("coulomb", 261.0), ("stiction", 258.0)]).is_none());
         assert!(weak_family_choice(&[("stiction", 1.0)]).is_none());
         assert!(weak_family_choice(&[("stiction", 1.0), ("general", f64::NAN)]).is_none());
         assert!(nothing_identifiable(&[]).is_none());

@@ -225,6 +225,7 @@ type Recovered = (identify::fit::FitReport, f64, f64);
 const PD_LEVELS: StaticLevels = StaticLevels::Fixed {
     fs_plus_n: 1.744,
     fs_minus_n: -1.439,
+    uncertainty_n: [0.0; 2],
 };
 
 /// A stiction cycle logged at 100 Hz, the static levels fitted too.
@@ -317,7 +318,7 @@ fn exponential_on_the_cycle_at_8_hz() {
 }
 
 #[test]
-#[ignore = "the cost prefers a wrong drop on this synthetic trace: slip_minus.df_n [-0.108, -0.096] called identifiable misses -0.3 (the truth scores chi2 ~190 above the fit, beyond the interval threshold, so no honest interval reaches it; the noise's kicks at breakaway, modelled by shots::first_passage_bias_n, are the suspect; issue 8 open)"]
+#[ignore = "the cost prefers a wrong drop on this synthetic trace: slip_minus.df_n [-0.256, -0.071] called identifiable misses -0.3 (the cost is now smooth, the quantizers dithered, so this is a bias of the cost, not the roughness that narrowed the intervals: the noise's kicks at breakaway, modelled by shots::first_passage_bias_n, are the suspect; issue 8 open)"]
 fn exponential_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
     assert_intervals_cover(&exponential(), &exponential_100_hz_fitted().0);
 }
@@ -326,7 +327,6 @@ fn exponential_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
 /// the start-up transient from rest at x = 0.3 m, five sticks ever nearer
 /// the target, fitted from that known state.
 #[test]
-#[ignore = "Coulomb start-up under controller noise: Fs+ 1.585 vs 1.744, 9 % low, reported not identifiable with [1.548, 2.094] (few breakaways towards +x; the truth scores no better than the fit, so the cost cannot tell; issue 8 open)"]
 fn coulomb_from_the_start_up_at_100_hz() {
     let truth = FrictionModel::coulomb(1.744, -1.439, 4.0, 3.0, 0.0).unwrap();
     let rec = recover(truth, 100.0, false, StaticLevels::Fitted);

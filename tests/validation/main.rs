@@ -261,7 +261,6 @@ fn the_search_finds_the_best_point_of_its_own_cost_on_every_case() {
 }
 
 #[test]
-#[ignore = "41 of 62 intervals contain the truth (66 %): on val_03, val_07, val_08 and val_12 the truth scores more than the interval threshold above the fit (the cost still prefers a wrong curve: the noise's kicks at breakaway are the suspect), so no honest interval around the fit reaches it"]
 fn ninety_percent_of_the_identifiable_intervals_contain_the_truth() {
     let covered: usize = scores().iter().map(|s| s.covered).sum();
     let total: usize = scores().iter().map(|s| s.intervals).sum();

@@ -251,7 +251,7 @@ pub(super) fn intervals(
     let c = sum_sq(r);
     let dof = r.len().saturating_sub(k).max(1);
     let s2 = (c / dof as f64).max(1.0);
-    budget.report(2 * k as u64 + ASSUMPTIONS as u64);
+    budget.report(2 * k as u64 + ASSUMPTIONS as u64 + level_shifts(spec) as u64);
     let j = uncertainty::jacobian(&raw_res, z, r.len());
     let cl = clusters(m, r.len());
     let systematic = j.as_ref().and_then(|j| {
@@ -259,7 +259,11 @@ pub(super) fn intervals(
             .iter()
             .map(|a| Some(residuals_assuming(m, exp, &model, Shots::All, a)))
             .collect();
-        uncertainty::systematic_variance(j, r, &shifted)
+        let mut var = uncertainty::systematic_variance(j, r, &shifted)?;
+        for (v, l) in var.iter_mut().zip(level_variance(obj, spec, z, j, r)) {
+            *v += l;
+        }
+        Some(var)
     });
     let walked = match (walk, j.as_ref()) {
         (Some(threshold), Some(j)) => {
@@ -299,6 +303,72 @@ pub(super) const WALK_ROOM: u64 = 5;
 /// Evaluations a valley walk of `k` parameters takes at most.
 pub(super) fn walk_reserve(k: usize) -> u64 {
     (k * 2 * uncertainty::WALK_PROBES * 2) as u64
+}
+
+/// How many fixed levels [`level_variance`] moves: those known only to an
+/// uncertainty.
+pub(super) fn level_shifts(spec: &Spec) -> usize {
+    if spec.fits_levels() {
+        0
+    } else {
+        spec.level_sd_n.iter().filter(|&&u| u > 0.0).count()
+    }
+}
+
+/// The variance per parameter (in `z`) that the fixed static levels'
+/// uncertainty carries: each level moved out by its standard uncertainty,
+/// the curve refitted to it by one Gauss-Newton step, and the refitted
+/// curve's parameters read back as the same forces (N) against the levels
+/// as given. A curve fitted against a level that is off compensates for
+/// it: the PD sticking limits lie a little inside the true limits (the
+/// operator stops before the mass slips), and the drop below the static
+/// level or the start of the slipping curve takes up the difference.
+fn level_variance(
+    obj: &Objective,
+    spec: &Spec,
+    z: &[f64],
+    j: &nalgebra::DMatrix<f64>,
+    r: &[f64],
+) -> Vec<f64> {
+    let (m, exp) = (&obj.measured, obj.exp);
+    let mut var = vec![0.0; z.len()];
+    if level_shifts(spec) == 0 {
+        return var;
+    }
+    let Ok(model) = spec.model(z) else {
+        return var;
+    };
+    for d in [Direction::Positive, Direction::Negative] {
+        let sd = spec.level_sd_n[ix(d)];
+        if sd <= 0.0 {
+            continue;
+        }
+        let moved = spec.with_level_moved(d, sd);
+        let Ok(shifted_model) = moved.model(z) else {
+            continue;
+        };
+        let rk = residuals(m, exp, &shifted_model, Shots::All);
+        let Some(Some(step)) = uncertainty::gauss_newton_steps(j, r, &[Some(rk)])
+            .map(|s| s.into_iter().next().flatten())
+        else {
+            continue;
+        };
+        let zk: Vec<f64> = z
+            .iter()
+            .zip(&step)
+            .map(|(a, b)| (a + b).clamp(-params::Z_SATURATED, params::Z_SATURATED))
+            .collect();
+        let Ok(refit) = moved.model(&zk) else {
+            continue;
+        };
+        let vals = moved.values(&zk);
+        for (i, p) in spec.params.iter().enumerate() {
+            let force = moved.reported(p, vals[i], &refit);
+            let ze = p.z(spec.internal(p, force, &model));
+            var[i] += (ze - z[i]).powi(2);
+        }
+    }
+    var
 }
 
 /// How many [`assumption_shifts`] an interval is checked against.

@@ -44,7 +44,9 @@ use crate::friction::{Direction, Family, FrictionModel};
 use crate::trace::{Trace, TraceAnalysis};
 
 pub use evaluation::{evaluate, Evaluation, Objective, ResidualGroup, ResidualKind};
-use family::{fit_family, intervals, walk_reserve, ASSUMPTIONS, INTERVAL_DELTA_CHI2, WALK_ROOM};
+use family::{
+    fit_family, intervals, level_shifts, walk_reserve, ASSUMPTIONS, INTERVAL_DELTA_CHI2, WALK_ROOM,
+};
 use objective::{residuals, Shots};
 use params::Spec;
 use search::Budget;
@@ -80,11 +82,26 @@ impl FamilyChoice {
     }
 }
 
+/// The AIC difference within which families count as equally supported,
+/// the simplest of them chosen.
+const PARSIMONY_AIC: f64 = 2.0;
+
 /// Where the static levels come from.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum StaticLevels {
     /// Fixed, typically from the PD sticking-limit experiment (`level_n`).
-    Fixed { fs_plus_n: f64, fs_minus_n: f64 },
+    Fixed {
+        fs_plus_n: f64,
+        fs_minus_n: f64,
+        /// The standard uncertainty of each level (N, `[Fs+, Fs-]`, ≥ 0),
+        /// which the slipping curve's intervals carry: a curve fitted
+        /// against a level that is off compensates for it. For PD levels,
+        /// [`LevelEstimate::standard_uncertainty_n`]; zero holds a level
+        /// exact.
+        ///
+        /// [`LevelEstimate::standard_uncertainty_n`]: crate::static_friction::LevelEstimate::standard_uncertainty_n
+        uncertainty_n: [f64; 2],
+    },
     /// Fitted with the slipping force, from the breakaway readings.
     Fitted,
 }
@@ -190,10 +207,12 @@ pub struct Goodness {
     pub rms_stick_position_m: f64,
     /// Misfit of the mean breakaway readings, RMS over the two levels (N).
     pub rms_breakaway_n: f64,
-    /// The rise of chi-square that bounds a 95 % interval: 3.84 in units
-    /// of the misfit's scale (the reduced chi-square, or the overdispersion
-    /// where the misfit runs through whole slips, at least 1). A model
-    /// that scores within it of the fit is one the trace cannot reject.
+    /// The rise of chi-square that bounds a 95 % interval: the square of
+    /// Student's 97.5 % point over the fit's clusters (slips and readings;
+    /// 3.84 for many) in units of the misfit's scale (the reduced
+    /// chi-square, or the overdispersion where the misfit runs through
+    /// whole slips, at least 1). A model that scores within it of the fit
+    /// is one the trace cannot reject.
     pub interval_delta_chi2: f64,
 }
 
@@ -268,6 +287,7 @@ fn check_options(options: &FitOptions) -> Result<()> {
     if let StaticLevels::Fixed {
         fs_plus_n,
         fs_minus_n,
+        uncertainty_n,
     } = options.static_levels
     {
         if !(fs_plus_n > 0.0 && fs_minus_n < 0.0 && fs_plus_n.is_finite() && fs_minus_n.is_finite())
@@ -276,6 +296,13 @@ fn check_options(options: &FitOptions) -> Result<()> {
                 "static_levels",
                 "fs_plus_n > 0 > fs_minus_n",
                 format!("{fs_plus_n}/{fs_minus_n}"),
+            ));
+        }
+        if !uncertainty_n.iter().all(|u| *u >= 0.0 && u.is_finite()) {
+            return Err(Error::param(
+                "static_levels.uncertainty_n",
+                ">= 0 and finite",
+                format!("{:?}", uncertainty_n),
             ));
         }
     }
@@ -301,11 +328,12 @@ pub fn fit(
     check_options(options)?;
     let obj = Objective::new(trace, exp)?;
     let m = &obj.measured;
-    let (fs, fit_levels) = match options.static_levels {
+    let (fs, fit_levels, level_sd) = match options.static_levels {
         StaticLevels::Fixed {
             fs_plus_n,
             fs_minus_n,
-        } => ((fs_plus_n, fs_minus_n), false),
+            uncertainty_n,
+        } => ((fs_plus_n, fs_minus_n), false, uncertainty_n),
         StaticLevels::Fitted => {
             let level = |d: Direction| {
                 m.readings[ix(d)].as_ref().map(|r| r.level_n(d.sign())).ok_or_else(|| {
@@ -318,24 +346,36 @@ pub fn fit(
             (
                 (level(Direction::Positive)?, level(Direction::Negative)?),
                 true,
+                [0.0; 2],
             )
         }
     };
     let families = options.family.families();
     let specs: Vec<Spec> = families
         .iter()
-        .map(|&f| Spec::new(f, fs, fit_levels, options.b_max_nspm, options.alpha_mps))
+        .map(|&f| {
+            Spec::new(f, fs, fit_levels, options.b_max_nspm, options.alpha_mps)
+                .with_level_uncertainty(level_sd)
+        })
         .collect();
     // Each family's report: its residuals, its goodness, its Jacobian.
     let reserve: u64 = specs
         .iter()
-        .map(|s| 2 * s.len() as u64 + 4 + ASSUMPTIONS as u64 + quantum::RESERVE)
+        .map(|s| {
+            2 * s.len() as u64 + 4 + ASSUMPTIONS as u64 + level_shifts(s) as u64 + quantum::RESERVE
+        })
         .sum();
     // The chosen family's valley walk, where the budget has room for it
     // beside a search worth the name; linear intervals otherwise.
     let walk_cost = specs
         .iter()
-        .map(|s| walk_reserve(s.len()) + 2 * s.len() as u64 + 1 + ASSUMPTIONS as u64)
+        .map(|s| {
+            walk_reserve(s.len())
+                + 2 * s.len() as u64
+                + 1
+                + ASSUMPTIONS as u64
+                + level_shifts(s) as u64
+        })
         .max()
         .unwrap_or(0);
     let walk = options.max_evaluations >= WALK_ROOM * (reserve + walk_cost);
@@ -419,6 +459,25 @@ pub fn fit(
         }
     }
     fitted.sort_by(|a, b| a.0.aic.total_cmp(&b.0.aic));
+    // Within the criterion's own noise of the best, the fewest parameters:
+    // a family whose extra parameters buy less than 2 in AIC has
+    // parameters the trace does not inform (Burnham and Anderson; Arnold
+    // 2010), and choosing it would claim a drop the trace cannot show. Not
+    // Coulomb on a sustained cycle, which it cannot make (§4.3).
+    let cycles = obj.analysis.motion == crate::trace::Motion::LimitCycle;
+    if let Some(best_aic) = fitted.first().map(|(c, _)| c.aic) {
+        let simplest = fitted
+            .iter()
+            .enumerate()
+            .filter(|(_, (c, _))| c.aic - best_aic < PARSIMONY_AIC)
+            .filter(|(_, (c, _))| !(cycles && c.family == Family::Coulomb))
+            .min_by_key(|(_, (_, spec))| spec.len())
+            .map(|(i, _)| i);
+        if let Some(i) = simplest.filter(|&i| i > 0) {
+            let chosen = fitted.remove(i);
+            fitted.insert(0, chosen);
+        }
+    }
     let mut notes = vec![format!(
         "{} slips fitted one by one from their measured starts (multiple shooting); position error {:.2e} m per sample",
         m.shots.len(),
@@ -436,9 +495,9 @@ pub fn fit(
                 .collect::<Vec<_>>()
                 .join(", ")
         ));
-        if fitted.len() > 1 && fitted[1].0.aic - fitted[0].0.aic < 2.0 {
+        if fitted.len() > 1 && (fitted[1].0.aic - fitted[0].0.aic).abs() < PARSIMONY_AIC {
             notes.push(format!(
-                "the trace barely tells {} from {} (AIC within 2)",
+                "the trace barely tells {} from {} (AIC within {PARSIMONY_AIC}): the one with fewer parameters is chosen",
                 fitted[0].0.family.name(),
                 fitted[1].0.family.name()
             ));
@@ -465,7 +524,10 @@ pub fn fit(
             .ok()
             .map(|model| residuals(m, exp, &model, Shots::All))
         {
-            let threshold = INTERVAL_DELTA_CHI2 * s2;
+            // The same critical value as the linear intervals': few
+            // slips leave the criterion's scale itself uncertain.
+            let crit = uncertainty::critical_value(objective::clusters(m, r.len()).len());
+            let threshold = INTERVAL_DELTA_CHI2.max(crit * crit) * s2;
             best.goodness.interval_delta_chi2 = threshold;
             fitted[0].0.goodness.interval_delta_chi2 = threshold;
             let (parameters, _) = intervals(&obj, &spec, z, &r, &budget, Some(threshold));

@@ -13,7 +13,7 @@ use crate::controller::{breakaway_threshold, quantize_nearest, Experiment, Round
 use crate::friction::{Direction, FrictionModel};
 use crate::simulate::Simulator;
 
-use super::shots::{ix, Measured, Shot, ShotStart};
+use super::shots::{ix, ControllerNoise, Measured, Shot, ShotStart};
 
 /// A residual is capped here (in standard errors) so that a wild model's
 /// cost stays finite: argmin's Nelder-Mead unwraps its costs.
@@ -194,6 +194,7 @@ pub(crate) fn simulate_shot(
     horizon_s: f64,
     kick_n: f64,
     assume: &Assumptions,
+    noise: &ControllerNoise,
 ) -> Path {
     let mut sim = match shot.start {
         ShotStart::Breakaway {
@@ -202,13 +203,20 @@ pub(crate) fn simulate_shot(
             entered_from,
         } => {
             let (sum, _) = breakaway_sum(model, exp, x_m, direction, assume);
+            let mut sim = Simulator::at_rest(model, exp, x_m, sum, entered_from);
+            dither(&mut sim, noise);
             // The controller adds one period's integral before its output.
-            let e = -quantize_nearest(exp.quantization.position_m, x_m);
+            let e = -sim.controller().reading_m(x_m);
             let u_rest =
                 sum - exp.controller.gains.ki * e * exp.controller.implementation.period_s();
-            Simulator::at_rest(model, exp, x_m, u_rest, entered_from)
+            sim.controller_mut().set_at_rest(x_m, u_rest);
+            sim
         }
-        ShotStart::Known => Simulator::new(model, exp),
+        ShotStart::Known => {
+            let mut sim = Simulator::new(model, exp);
+            dither(&mut sim, noise);
+            sim
+        }
     };
     let period = sim.period_s();
     let steps = ((horizon_s / period).ceil() as usize + 1).min(10_000_000);
@@ -242,6 +250,13 @@ pub(crate) fn simulate_shot(
         v.push(sim.state().v_mps);
     }
     Path { period, x, v }
+}
+
+/// The shot's quantizers as the rig's noisy reading sees them on average.
+fn dither(sim: &mut Simulator, noise: &ControllerNoise) {
+    sim.controller_mut()
+        .set_dither(noise.reading_m, noise.output_n)
+        .expect("the measured noise is finite and not negative");
 }
 
 /// The time window a shot's breakaway may be slid over.
@@ -332,7 +347,7 @@ pub(crate) fn fit_shot(
         .direction()
         .and_then(|d| m.readings[ix(d)].as_ref())
         .map_or(0.0, |r| r.bias_n);
-    let path = simulate_shot(model, exp, shot, horizon_s(m, shot), kick, assume);
+    let path = simulate_shot(model, exp, shot, horizon_s(m, shot), kick, assume, &m.noise);
     let tau_s = align(m, shot, &path);
     ShotFit { tau_s, path }
 }
@@ -507,8 +522,17 @@ mod tests {
             departure_s: 0.0,
             force_ramp: None,
             force_noise_n: 0.0,
+            force_noise_robust_n: 0.0,
         };
-        let p = simulate_shot(&m, &exp, &shot, 3.0, 0.0, &Assumptions::NONE);
+        let p = simulate_shot(
+            &m,
+            &exp,
+            &shot,
+            3.0,
+            0.0,
+            &Assumptions::NONE,
+            &ControllerNoise::default(),
+        );
         // Moving within the first two periods: the start force is beyond Fs+.
         assert!(p.x[2] > -0.005, "{:?}", &p.x[..3]);
         assert!(p.rest_x_m() > -0.004, "rest at {}", p.rest_x_m());

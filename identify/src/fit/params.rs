@@ -81,6 +81,8 @@ pub(crate) struct Spec {
     pub params: Vec<Param>,
     pub fs_plus: f64,
     pub fs_minus: f64,
+    /// The standard uncertainty of the fixed levels (N, `[Fs+, Fs-]`).
+    pub level_sd_n: [f64; 2],
     pub alpha: f64,
 }
 
@@ -137,8 +139,32 @@ impl Spec {
             params,
             fs_plus: fs.0,
             fs_minus: fs.1,
+            level_sd_n: [0.0; 2],
             alpha,
         }
+    }
+
+    /// The same, its fixed levels known to `sd_n` (N, `[Fs+, Fs-]`).
+    pub(crate) fn with_level_uncertainty(self, sd_n: [f64; 2]) -> Spec {
+        Spec {
+            level_sd_n: sd_n,
+            ..self
+        }
+    }
+
+    /// The same, its fixed level towards `d` moved out by `by_n` (N).
+    pub(crate) fn with_level_moved(&self, d: Direction, by_n: f64) -> Spec {
+        let mut s = self.clone();
+        match d {
+            Direction::Positive => s.fs_plus += by_n,
+            Direction::Negative => s.fs_minus -= by_n,
+        }
+        s
+    }
+
+    /// Whether the static levels are among the parameters.
+    pub(crate) fn fits_levels(&self) -> bool {
+        self.params.iter().any(|p| matches!(p.kind, Kind::Fs(_)))
     }
 
     pub(crate) fn len(&self) -> usize {

@@ -50,6 +50,11 @@ pub(crate) struct Shot {
     /// Spread of the logged force about that ramp (N): the noise in the
     /// controller's reading, passed on by its gains.
     pub force_noise_n: f64,
+    /// The same spread from the median absolute deviation (N, scaled to a
+    /// standard deviation): a stick's last samples can hold the first
+    /// motion of the slip, which the logger's own noise hides from the
+    /// stick's end, and a few such samples dominate a root mean square.
+    pub force_noise_robust_n: f64,
 }
 
 impl Shot {
@@ -106,6 +111,47 @@ pub(crate) struct Measured {
     pub shots: Vec<Shot>,
     /// Positive: Fs+ (sticks at x < 0); negative: Fs-.
     pub readings: [Option<Readings>; 2],
+    /// The noise of the controller's own reading, as the sticks' force
+    /// ramps show it: what the shots' simulated quantizers are dithered by.
+    pub noise: ControllerNoise,
+}
+
+/// The A/D noise the rig's controller acts on (SPEC §3), from the spread of
+/// the logged force about each stick's ramp: the output noise itself, and
+/// the reading noise that makes it through the law's gains and filters.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub(crate) struct ControllerNoise {
+    /// RMS noise of the position reading (m).
+    pub reading_m: f64,
+    /// RMS noise of the output sum before its quantizer (N).
+    pub output_n: f64,
+}
+
+impl ControllerNoise {
+    /// From the stick ramps' spreads of `shots` (the log's own rounding of
+    /// the force taken out). A still reading flickers between quanta, so
+    /// its variance is the noise's and the quantum's, `σ² + q²/12`
+    /// (Sheppard): the part that is not the quantum's is the noise.
+    fn of(shots: &[Shot], exp: &Experiment) -> ControllerNoise {
+        let spreads: Vec<f64> = shots
+            .iter()
+            .filter(|s| s.force_ramp.is_some())
+            .map(|s| s.force_noise_robust_n)
+            .collect();
+        if spreads.is_empty() {
+            return ControllerNoise::default();
+        }
+        let qf = exp.quantization.force_n;
+        let var = spreads.iter().map(|v| v * v).sum::<f64>() / spreads.len() as f64;
+        let output_n = (var - qf * qf / 12.0).max(0.0).sqrt();
+        let qx = exp.quantization.position_m;
+        let gain = exp.controller.reading_noise_gain();
+        let reading_var = (output_n / gain).powi(2) - qx * qx / 12.0;
+        ControllerNoise {
+            reading_m: reading_var.max(0.0).sqrt(),
+            output_n,
+        }
+    }
 }
 
 /// Index of a direction in per-direction arrays.
@@ -163,6 +209,7 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
                 departure_s: 0.0,
                 force_ramp: None,
                 force_noise_n: 0.0,
+                force_noise_robust_n: 0.0,
             });
             from_stick = k;
         }
@@ -217,6 +264,7 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
             departure_s: s.end_s,
             force_ramp: fr.map(|r| r.0),
             force_noise_n: fr.map_or(0.0, |r| r.1),
+            force_noise_robust_n: fr.map_or(0.0, |r| r.2),
         });
     }
 
@@ -256,18 +304,21 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
         }
         Some(r)
     });
+    let noise = ControllerNoise::of(&shots, exp);
     Measured {
         t: t.to_vec(),
         x: x.to_vec(),
         sigma_x_m,
         shots,
         readings,
+        noise,
     }
 }
 
-/// Least-squares line through the logged force over samples `a..=b`, and
-/// the standard deviation of the samples about it.
-fn ramp(t: &[f64], u: &[f64], a: usize, b: usize) -> Option<((f64, f64, f64), f64)> {
+/// Least-squares line through the logged force over samples `a..=b`, the
+/// standard deviation of the samples about it, and the same from their
+/// median absolute deviation.
+fn ramp(t: &[f64], u: &[f64], a: usize, b: usize) -> Option<((f64, f64, f64), f64, f64)> {
     let n = (b + 1).saturating_sub(a);
     if n < 2 {
         return None;
@@ -289,11 +340,15 @@ fn ramp(t: &[f64], u: &[f64], a: usize, b: usize) -> Option<((f64, f64, f64), f6
         0.0
     };
     let u0 = (su - slope * st) / nf;
-    let ss: f64 = (a..=b)
-        .map(|k| (u[k] - u0 - slope * (t[k] - t0)).powi(2))
-        .sum();
+    let res: Vec<f64> = (a..=b).map(|k| u[k] - u0 - slope * (t[k] - t0)).collect();
+    let ss: f64 = res.iter().map(|r| r * r).sum();
     let sd = if n > 2 { (ss / (nf - 2.0)).sqrt() } else { 0.0 };
-    Some(((t0, u0, slope), sd))
+    let robust = if n > 2 {
+        1.4826 * crate::stats::mad(&res)
+    } else {
+        0.0
+    };
+    Some(((t0, u0, slope), sd, robust))
 }
 
 /// How far below the level (in the push's sense) the smooth force ramp is,

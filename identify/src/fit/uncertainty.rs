@@ -153,6 +153,7 @@ pub(crate) fn estimates(
         walked,
     } = *at;
     let sys = |i: usize| systematic.map_or(0.0, |v| v[i]);
+    let crit = critical_value(clusters.len());
     let k = spec.len();
     let vals = spec.values(z);
     let robust: Option<Vec<f64>> = j.and_then(|j| {
@@ -237,7 +238,7 @@ pub(crate) fn estimates(
                     )
                 }
                 (Some(s), walk) if s.is_finite() => {
-                    let (mut za, mut zb) = (z[i] - 1.96 * s, z[i] + 1.96 * s);
+                    let (mut za, mut zb) = (z[i] - crit * s, z[i] + crit * s);
                     if let Some(Some((lo, hi))) = walk {
                         za = za.min(lo);
                         zb = zb.max(hi);
@@ -297,6 +298,21 @@ pub(crate) fn estimates(
             }
         })
         .collect()
+}
+
+/// The two-sided 95 % critical value of an interval whose variance comes
+/// from `g` independent clusters (shots and readings): Student's t with
+/// `g - 1` degrees of freedom, since a cluster-robust variance from few
+/// clusters is itself uncertain (Cameron and Miller 2015, §VI); the
+/// normal's 1.96 as `g` grows.
+pub(crate) fn critical_value(g: usize) -> f64 {
+    use statrs::distribution::{ContinuousCDF, StudentsT};
+    if g < 2 {
+        return 1.96;
+    }
+    StudentsT::new(0.0, 1.0, (g - 1) as f64)
+        .map_or(1.96, |t| t.inverse_cdf(0.975))
+        .max(1.96)
 }
 
 /// Probes a valley walk takes per side at most: doublings out, then
@@ -425,7 +441,24 @@ pub(crate) fn systematic_variance(
     r: &[f64],
     shifted: &[Option<Vec<f64>>],
 ) -> Option<Vec<f64>> {
-    let k = j.ncols();
+    let mut var = vec![0.0; j.ncols()];
+    for dz in gauss_newton_steps(j, r, shifted)?.iter().flatten() {
+        for (v, x) in var.iter_mut().zip(dz.iter()) {
+            *v += x * x;
+        }
+    }
+    Some(var)
+}
+
+/// Per entry of `shifted` (residuals of the same parameters under changed
+/// data or assumptions), the Gauss-Newton step `-(JᵀJ)⁻¹ Jᵀ (r_k - r)` by
+/// which the parameters would follow the change; `None` for an entry that
+/// is missing or of another length.
+pub(crate) fn gauss_newton_steps(
+    j: &DMatrix<f64>,
+    r: &[f64],
+    shifted: &[Option<Vec<f64>>],
+) -> Option<Vec<Option<Vec<f64>>>> {
     if j.nrows() != r.len() {
         return None;
     }
@@ -433,18 +466,16 @@ pub(crate) fn systematic_variance(
     let binv = svd_of(&b)?
         .pseudo_inverse(1e-10 * b.max().abs().max(f64::MIN_POSITIVE))
         .ok()?;
-    let mut var = vec![0.0; k];
-    for rk in shifted.iter().flatten() {
-        if rk.len() != r.len() {
-            continue;
-        }
-        let d = DVector::from_iterator(r.len(), rk.iter().zip(r).map(|(a, b)| a - b));
-        let dz = -(&binv * (j.transpose() * d));
-        for (v, x) in var.iter_mut().zip(dz.iter()) {
-            *v += x * x;
-        }
-    }
-    Some(var)
+    Some(
+        shifted
+            .iter()
+            .map(|rk| {
+                let rk = rk.as_ref().filter(|rk| rk.len() == r.len())?;
+                let d = DVector::from_iterator(r.len(), rk.iter().zip(r).map(|(a, b)| a - b));
+                Some((-(&binv * (j.transpose() * d))).iter().copied().collect())
+            })
+            .collect(),
+    )
 }
 
 /// The SVD of `m`, or `None` where it has no meaning or does not converge:
@@ -461,6 +492,17 @@ fn svd_of(m: &DMatrix<f64>) -> Option<nalgebra::SVD<f64, nalgebra::Dyn, nalgebra
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn few_clusters_widen_the_critical_value_to_students() {
+        assert!(
+            (critical_value(6) - 2.5706).abs() < 1e-3,
+            "{}",
+            critical_value(6)
+        );
+        assert!((critical_value(1000) - 1.9623).abs() < 1e-3);
+        assert_eq!(critical_value(1), 1.96);
+    }
 
     #[test]
     fn polish_solves_a_linear_least_squares_problem() {

@@ -88,9 +88,10 @@ pub struct GoodnessDto {
     pub rms_path_m: f64,
     /// RMS misfit of the mean breakaway readings (N).
     pub rms_breakaway_n: f64,
-    /// The rise of chi-square that bounds a 95 % interval (3.84 times the
-    /// misfit's scale): a model within it of the fit is one the trace
-    /// cannot reject.
+    /// The rise of chi-square that bounds a 95 % interval (Student's 97.5 %
+    /// point over the fit's slips and readings, squared, 3.84 for many,
+    /// times the misfit's scale): a model within it of the fit is one the
+    /// trace cannot reject.
     pub interval_delta_chi2: f64,
 }
 
