@@ -177,11 +177,7 @@ pub(super) fn fit_family(
     };
     // Each fitted level to the centre of an output quantum, where the
     // search's cost is the rig's.
-    let (z, r) = if spec
-        .params
-        .iter()
-        .any(|p| matches!(p.kind, params::Kind::Fs(_)))
-    {
+    let (z, r) = if spec.fits_levels() {
         let zs = quantum::snap_levels(m, exp, spec, &z, budget);
         budget.report(1);
         match raw_res(&zs) {

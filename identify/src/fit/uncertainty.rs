@@ -224,19 +224,13 @@ pub(crate) fn estimates(
         .map(|(i, p)| {
             let value = spec.reported(p, vals[i], model);
             let walk = walked.map(|w| w[i]);
+            // The whole allowed range, flagged, with why.
+            let unpinned = |why: &str| {
+                let (a, b) = (spec.reported(p, p.lo, model), spec.reported(p, p.hi, model));
+                (a.min(b), a.max(b), false, Some(why.to_string()))
+            };
             let (mut lower, mut upper, mut identifiable, mut note) = match (sd[i], walk) {
-                (_, Some(None)) => {
-                    let (a, b) = (
-                        spec.reported(p, p.lo, model),
-                        spec.reported(p, p.hi, model),
-                    );
-                    (
-                        a.min(b),
-                        a.max(b),
-                        false,
-                        Some("the trace does not pin this parameter down: the cost stays within its interval threshold along a valley out to the parameter's bound".to_string()),
-                    )
-                }
+                (_, Some(None)) => unpinned("the trace does not pin this parameter down: the cost stays within its interval threshold along a valley out to the parameter's bound"),
                 (Some(s), walk) if s.is_finite() => {
                     let (mut za, mut zb) = (z[i] - crit * s, z[i] + crit * s);
                     if let Some(Some((lo, hi))) = walk {
@@ -263,18 +257,7 @@ pub(crate) fn estimates(
                         (!ok).then(|| "the trace does not pin this parameter down: its 95 % interval spans much of the allowed range".to_string()),
                     )
                 }
-                (_, _) => {
-                    let (a, b) = (
-                        spec.reported(p, p.lo, model),
-                        spec.reported(p, p.hi, model),
-                    );
-                    (
-                        a.min(b),
-                        a.max(b),
-                        false,
-                        Some("the trace does not pin this parameter down: the cost is flat along it (or along a combination with others)".to_string()),
-                    )
-                }
+                (_, _) => unpinned("the trace does not pin this parameter down: the cost is flat along it (or along a combination with others)"),
             };
             if let Kind::V0(d) = p.kind {
                 let drop = (model.slip(d).df_n / model.static_level_n(d)).abs();
