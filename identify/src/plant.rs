@@ -338,7 +338,12 @@ impl Plant {
     /// One RK4 step of (w, x) over `h`.
     #[inline]
     fn rk4(&self, c: &Curve, up: f64, w: f64, h: f64) -> (f64, f64) {
-        let k1 = self.rhs(c, up, w);
+        self.rk4_from(c, up, w, self.rhs(c, up, w), h)
+    }
+
+    /// [`Plant::rk4`] given its first stage `k1`, the slope at `w`.
+    #[inline]
+    fn rk4_from(&self, c: &Curve, up: f64, w: f64, k1: f64, h: f64) -> (f64, f64) {
         let k2 = self.rhs(c, up, w + 0.5 * h * k1);
         let k3 = self.rhs(c, up, w + 0.5 * h * k2);
         let k4 = self.rhs(c, up, w + h * k3);
@@ -376,11 +381,15 @@ impl Plant {
                     return (w1, x1, rem, false);
                 }
             }
-            let lip = (c.b + c.df / c.v0 * (-w / c.v0).exp()) * self.inv_m;
+            // One exponential for the step's size and its first stage: the
+            // same terms, in the same order, as `Curve::force`.
+            let decay = (-w / c.v0).exp();
+            let lip = (c.b + c.df / c.v0 * decay) * self.inv_m;
+            let k1 = (up - ((c.f0 - c.df) + c.df * decay + c.b * w)) * self.inv_m;
             let max_h = 0.15 / lip.max(1e-300);
             // Equal steps over what is left rather than one short last step.
             let hs = left / (left / max_h).ceil().max(1.0);
-            let (w1, dx) = self.rk4(c, up, w, hs);
+            let (w1, dx) = self.rk4_from(c, up, w, k1, hs);
             if can_stop && w1 <= 0.0 {
                 // Newton on the step length tau: phi(tau) = w after RK4(tau),
                 // phi'(tau) ≈ g(phi(tau)).

@@ -67,10 +67,18 @@ pub struct ControllerState {
 /// log) that the rig, whose reading flickers anyway, does not have.
 #[derive(Debug, Clone, Copy, Default)]
 struct Dither {
-    /// Per harmonic `k = 1..=HARMONICS`, the damping of the reading's and
-    /// of the output's sawtooth; `None` for a quantizer left hard.
-    reading: Option<[f64; HARMONICS]>,
-    output: Option<[f64; HARMONICS]>,
+    /// The ripple of the reading's and of the output's quantizer; `None`
+    /// for a quantizer left hard.
+    reading: Option<Ripple>,
+    output: Option<Ripple>,
+}
+
+/// The sawtooth's harmonics that the noise leaves: `(-1)^k d_k / (πk)`
+/// for `k = 1..=kept`, each damping `d_k` at least [`RIPPLE_FLOOR`].
+#[derive(Debug, Clone, Copy, Default)]
+struct Ripple {
+    coef: [f64; HARMONICS],
+    kept: usize,
 }
 
 const HARMONICS: usize = 4;
@@ -82,38 +90,104 @@ const RIPPLE_FLOOR: f64 = 1e-3;
 /// few harmonics kept no longer describe its staircase.
 pub const DITHER_MIN_QUANTA: f64 = 0.2;
 
-fn damping(sd: f64, q: f64) -> Option<[f64; HARMONICS]> {
+fn damping(sd: f64, q: f64) -> Option<Ripple> {
     (q > 0.0 && sd >= DITHER_MIN_QUANTA * q).then(|| {
         let r = sd / q;
-        std::array::from_fn(|i| {
+        let mut ripple = Ripple::default();
+        for i in 0..HARMONICS {
             let k = (i + 1) as f64;
-            (-2.0 * std::f64::consts::PI.powi(2) * k * k * r * r).exp()
-        })
+            let d = (-2.0 * std::f64::consts::PI.powi(2) * k * k * r * r).exp();
+            // A harmonic damped below RIPPLE_FLOOR moves the expectation
+            // by less than a three-thousandth of a quantum; the dampings
+            // fall with k.
+            if d < RIPPLE_FLOOR {
+                break;
+            }
+            let sign = if i % 2 == 0 { -1.0 } else { 1.0 };
+            ripple.coef[i] = sign * d / (std::f64::consts::PI * k);
+            ripple.kept = i + 1;
+        }
+        ripple
     })
 }
 
 /// `E[q round((y + n) / q)]` for `n ~ N(0, σ²)`, from the sawtooth's
 /// Fourier series `round(t) - t = Σ (-1)^k sin(2πkt) / (πk)`.
 #[inline]
-fn expected_nearest(q: f64, y: f64, damp: &[f64; HARMONICS]) -> f64 {
-    // A harmonic damped below RIPPLE_FLOOR moves the expectation by less
-    // than a three-thousandth of a quantum: with 0.45 quantum of noise or
-    // more, all are, and the quantizer is the line.
-    if damp[0] < RIPPLE_FLOOR {
+fn expected_nearest(q: f64, y: f64, ripple: &Ripple) -> f64 {
+    // With 0.45 quantum of noise or more no harmonic is left, and the
+    // quantizer is the line.
+    if ripple.kept == 0 {
         return y;
     }
-    let theta = 2.0 * std::f64::consts::PI * (y / q);
-    let (s1, c1) = theta.sin_cos();
+    let (s1, c1) = sin_cos_turns(y / q);
     // sin(kθ) by the recurrence sin((k+1)θ) = 2 cos θ sin(kθ) - sin((k-1)θ).
     let (mut prev, mut cur) = (0.0, s1);
-    let mut ripple = 0.0;
-    for (i, d) in damp.iter().take_while(|&&d| d >= RIPPLE_FLOOR).enumerate() {
-        let k = (i + 1) as f64;
-        let sign = if i % 2 == 0 { -1.0 } else { 1.0 };
-        ripple += sign * d * cur / (std::f64::consts::PI * k);
+    let mut sum = 0.0;
+    for &c in &ripple.coef[..ripple.kept] {
+        sum += c * cur;
         (prev, cur) = (cur, 2.0 * c1 * cur - prev);
     }
-    y + q * ripple
+    y + q * sum
+}
+
+/// The nearest integer, ties to even: adding and taking back 1.5·2^52
+/// leaves no fraction (where `round` is a call into libm without SSE4.1).
+#[inline]
+fn round_half_even(t: f64) -> f64 {
+    const SHIFT: f64 = 6_755_399_441_055_744.0;
+    if t.abs() < 1e15 {
+        (t + SHIFT) - SHIFT
+    } else {
+        t.round()
+    }
+}
+
+/// `(sin 2πt, cos 2πt)`. The turn reduces exactly (`t - round(t)`), so
+/// only an eighth of a turn either side is left to a Taylor series, within
+/// 2e-14 there (a ripple of at most a sixth of a quantum needs no more): a
+/// fraction of the cost of libm's `sin_cos`, on the path every dithered
+/// quantizer takes.
+#[inline]
+fn sin_cos_turns(t: f64) -> (f64, f64) {
+    // Taylor coefficients of sin y / y and cos y in z = y², to z^6 and
+    // z^7: within 2e-14 and 1e-15 for |y| <= π/4. Summed in Estrin's
+    // scheme, whose short dependency chains the multiplier overlaps.
+    const S: [f64; 7] = [
+        1.0,
+        -1.0 / 6.0,
+        1.0 / 120.0,
+        -1.0 / 5040.0,
+        1.0 / 362_880.0,
+        -1.0 / 39_916_800.0,
+        1.0 / 6_227_020_800.0,
+    ];
+    const C: [f64; 8] = [
+        1.0,
+        -1.0 / 2.0,
+        1.0 / 24.0,
+        -1.0 / 720.0,
+        1.0 / 40_320.0,
+        -1.0 / 3_628_800.0,
+        1.0 / 479_001_600.0,
+        -1.0 / 87_178_291_200.0,
+    ];
+    let r = t - round_half_even(t);
+    let quarter = round_half_even(4.0 * r);
+    let y = (r - 0.25 * quarter) * std::f64::consts::TAU;
+    let z = y * y;
+    let z2 = z * z;
+    let z4 = z2 * z2;
+    let s = y * ((S[0] + S[1] * z) + (S[2] + S[3] * z) * z2 + ((S[4] + S[5] * z) + S[6] * z2) * z4);
+    let c = (C[0] + C[1] * z)
+        + (C[2] + C[3] * z) * z2
+        + ((C[4] + C[5] * z) + (C[6] + C[7] * z) * z2) * z4;
+    match (quarter as i64) & 3 {
+        0 => (s, c),
+        1 => (c, -s),
+        2 => (-s, -c),
+        _ => (-c, s),
+    }
 }
 
 impl ControllerState {
@@ -290,6 +364,37 @@ impl ControllerState {
             }
             _ => quantize_output(self.force_res, u, self.rounding),
         }
+    }
+
+    /// Bounds `(lo, hi)` (N) of every output over the next `n` periods
+    /// while the mass is held at `x_m` (moving at `v_mps` within the Karnopp
+    /// band), from the controller's state: the
+    /// filtered error moves monotonically from its value to the reading's,
+    /// so the derivative stays within the larger of its own size and that
+    /// gap per period, and the integral within `n` periods' worth of the
+    /// error's range; a quantizer, hard or dithered, moves the sum by at
+    /// most a quantum. `None` before the first period and under the
+    /// compensated law, whose output has branches of its own.
+    fn held_output_bounds(&self, x_m: f64, v_mps: f64, n: u64) -> Option<(f64, f64)> {
+        if !self.started || matches!(self.law, Law::Compensated { .. }) {
+            return None;
+        }
+        let raw = -self.reading_m(x_m);
+        let (e_lo, e_hi) = (self.e.min(raw), self.e.max(raw));
+        let mut de = self.de.abs().max((self.e - raw).abs() / self.period);
+        if !self.sampled {
+            de = de.max(quantize_nearest(self.vel_res, v_mps).abs());
+        }
+        let span_s = n as f64 * self.period;
+        let i_lo = self.integ + (span_s * e_lo).min(0.0);
+        let i_hi = self.integ + (span_s * e_hi).max(0.0);
+        let lo = self.kp * e_lo - self.kd * de + self.ki * i_lo;
+        let hi = self.kp * e_hi + self.kd * de + self.ki * i_hi;
+        let pad = self.force_res + 1e-9 * (lo.abs() + hi.abs());
+        Some((
+            lo.clamp(-self.limit, self.limit) - pad,
+            hi.clamp(-self.limit, self.limit) + pad,
+        ))
     }
 
     /// With the mass held still at `x_m`, is the controller settled, so that
@@ -556,6 +661,22 @@ impl Simulator {
         done
     }
 
+    /// Whether the mass, held now, surely stays held over the next `n`
+    /// periods: every output the controller can give over them lies
+    /// strictly between the static levels (see
+    /// `ControllerState::held_output_bounds`), so the plant keeps its
+    /// position and velocity through all of them. Where it cannot tell, or
+    /// the reading is noisy, false.
+    pub fn stays_stuck_for(&self, n: u64) -> bool {
+        if self.noise.is_some() || self.state.mode != Mode::Band {
+            return false;
+        }
+        let (fs_lo, fs_hi) = self.plant.static_levels_n();
+        self.controller
+            .held_output_bounds(self.state.x_m, self.state.v_mps, n)
+            .is_some_and(|(lo, hi)| lo > fs_lo && hi < fs_hi)
+    }
+
     /// Held in the band by the static levels under force `u`.
     fn is_stuck(&self, u: f64) -> bool {
         self.state.mode == Mode::Band && self.plant.friction_n(&self.state, u) == u
@@ -724,6 +845,25 @@ mod tests {
                 j as f64 * q * (phi((hi - y) / sd) - phi((lo - y) / sd))
             })
             .sum()
+    }
+
+    #[test]
+    fn sin_cos_in_turns_agrees_with_the_library() {
+        for i in -20_000..20_000 {
+            let t = i as f64 * 0.000_731 + 0.1;
+            let (s, c) = sin_cos_turns(t);
+            let (ws, wc) = (std::f64::consts::TAU * t).sin_cos();
+            // The library's argument 2πt carries its own rounding, about
+            // 2π|t| ulp of the angle.
+            let tol = 2e-14 + 4e-16 * std::f64::consts::TAU * t.abs();
+            assert!(
+                (s - ws).abs() < tol && (c - wc).abs() < tol,
+                "{t}: {s} {ws} {c} {wc}"
+            );
+        }
+        assert_eq!(sin_cos_turns(0.0), (0.0, 1.0));
+        assert_eq!(sin_cos_turns(0.25).0, 1.0);
+        assert_eq!(sin_cos_turns(-0.5).1, -1.0);
     }
 
     #[test]

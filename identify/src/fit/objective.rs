@@ -67,11 +67,42 @@ impl Assumptions {
 /// the shot's start.
 pub(crate) struct Path {
     period: f64,
+    inv_period: f64,
     x: Vec<f64>,
     v: Vec<f64>,
+    /// The path holds its start, at rest, up to this time (s)...
+    still_to_s: f64,
+    /// ...and its rest position, at rest, from this time on (infinite
+    /// when it is still moving at its end): a misfit sums the samples
+    /// outside the two against a constant, without interpolating.
+    rest_from_s: f64,
 }
 
 impl Path {
+    fn new(period: f64, x: Vec<f64>, v: Vec<f64>) -> Path {
+        let (x0, xr) = (x[0], x[x.len() - 1]);
+        let still = |j: &usize| x[*j] == x0 && v[*j] == 0.0;
+        let still_to = (0..x.len()).take_while(still).last().unwrap_or(0);
+        let rest_from_s = if v[v.len() - 1] == 0.0 {
+            let k = (0..x.len())
+                .rev()
+                .take_while(|&j| x[j] == xr && v[j] == 0.0)
+                .last()
+                .unwrap_or(x.len() - 1);
+            k as f64 * period
+        } else {
+            f64::INFINITY
+        };
+        Path {
+            period,
+            inv_period: 1.0 / period,
+            still_to_s: still_to as f64 * period,
+            rest_from_s,
+            x,
+            v,
+        }
+    }
+
     /// Position and velocity at time `s` after the start: cubic Hermite
     /// between periods (exact for the constant acceleration of a held force
     /// on a linear curve without viscosity, and within micrometres with it).
@@ -80,7 +111,7 @@ impl Path {
         if s <= 0.0 {
             return (self.x[0], 0.0);
         }
-        let f = s / self.period;
+        let f = s * self.inv_period;
         let k = f as usize;
         if k + 1 >= self.x.len() {
             let last = self.x.len() - 1;
@@ -94,7 +125,7 @@ impl Path {
             + (u3 - 2.0 * u2 + u) * h * v0
             + (-2.0 * u3 + 3.0 * u2) * x1
             + (u3 - u2) * h * v1;
-        let v = (6.0 * u2 - 6.0 * u) / h * (x0 - x1)
+        let v = (6.0 * u2 - 6.0 * u) * self.inv_period * (x0 - x1)
             + (3.0 * u2 - 4.0 * u + 1.0) * v0
             + (3.0 * u2 - 2.0 * u) * v1;
         (x, v)
@@ -245,11 +276,20 @@ pub(crate) fn simulate_shot(
             }
             continue;
         }
+        // Come to rest with the force surely short of either level until
+        // the horizon: the rest of the path is that rest, which only the
+        // controller's state had to show.
+        if sim.stays_stuck_for((steps + 1 - x.len()) as u64) {
+            let (xs, vs) = (sim.state().x_m, sim.state().v_mps);
+            x.resize(steps + 1, xs);
+            v.resize(steps + 1, vs);
+            break;
+        }
         sim.step(&mut |_| {});
         x.push(sim.state().x_m);
         v.push(sim.state().v_mps);
     }
-    Path { period, x, v }
+    Path::new(period, x, v)
 }
 
 /// The shot's quantizers as the rig's noisy reading sees them on average.
@@ -269,12 +309,30 @@ fn tau_bounds(m: &Measured, shot: &Shot) -> (f64, f64) {
 
 /// Sum of squares (m²) of the shot's misfit with its breakaway at `tau`,
 /// and the Gauss-Newton terms `Σ r v`, `Σ v²` of the slide.
+///
+/// Only the samples the simulated slip moves through are interpolated: the
+/// window's stick before it and its rest after it (most of the window) are
+/// constants, which add to the sum of squares and to neither slope.
 #[inline]
 fn misfit(m: &Measured, shot: &Shot, path: &Path, tau: f64) -> (f64, f64, f64) {
-    let (mut sse, mut g, mut h) = (0.0, 0.0, 0.0);
-    for i in shot.first..shot.last {
-        let (xs, vs) = path.at(m.t[i] - tau);
-        let r = m.x[i] - xs;
+    let t = &m.t[shot.first..shot.last];
+    let x = &m.x[shot.first..shot.last];
+    let a = t.partition_point(|&ti| ti - tau <= path.still_to_s);
+    let c = a + t[a..].partition_point(|&ti| ti - tau < path.rest_from_s);
+    let (x0, xr) = (path.x[0], path.rest_x_m());
+    let mut sse = 0.0;
+    for &xi in &x[..a] {
+        let r = xi - x0;
+        sse += r * r;
+    }
+    for &xi in &x[c..] {
+        let r = xi - xr;
+        sse += r * r;
+    }
+    let (mut g, mut h) = (0.0, 0.0);
+    for (&ti, &xi) in t[a..c].iter().zip(&x[a..c]) {
+        let (xs, vs) = path.at(ti - tau);
+        let r = xi - xs;
         sse += r * r;
         g += r * vs;
         h += vs * vs;
@@ -304,6 +362,11 @@ pub(crate) fn align(m: &Measured, shot: &Shot, path: &Path) -> f64 {
         }
         // r = x - X(t - tau): dr/dtau = V(t - tau).
         let mut step = -g / h;
+        // A step that would not count as a move needs no evaluation to
+        // be refused.
+        if (tau + step).clamp(lo, hi) - tau == 0.0 || step.abs() <= 1e-7 {
+            break;
+        }
         let mut accepted = false;
         for _ in 0..4 {
             let next = (tau + step).clamp(lo, hi);
