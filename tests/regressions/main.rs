@@ -1,12 +1,16 @@
 //! Regressions: behaviour that was once wrong, each test named after what
 //! it keeps right.
 //!
-//! Both cases are the rig's Coulomb start-up transient (Table 4.10's PID
+//! The first three cases are the rig's Coulomb start-up transient (Table 4.10's PID
 //! from rest at x = 0.3 m): it overshoots once without stopping, then sticks
 //! five times ever nearer the target, the last stick 3 position quanta off
 //! it and 108 s long. Found while fitting it: the analysis of a clean
 //! simulated log disagreed with that of the noisy measured one, and the fit
 //! chased the difference.
+//!
+//! The last: an `auto` fit whose evaluation budget binds came out different
+//! from run to run, the threads' timing deciding which family the shared
+//! cap cut (found by the service's chaos test, which re-runs killed fits).
 
 use identify::controller::Experiment;
 use identify::friction::FrictionModel;
@@ -192,5 +196,51 @@ fn noise_adds_no_stick_to_a_creeping_tail() {
                 "seed {seed}: stick at {x} m, true one at {w} m"
             );
         }
+    }
+}
+
+/// The same trace, options and seed give the same fit, even where the
+/// evaluation budget cuts the searches short: each family searches on a cap
+/// of its own, so the timing of the threads the families run on does not
+/// decide which of them stops where.
+#[test]
+fn an_auto_fit_cut_by_its_budget_is_the_same_every_run() {
+    use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, FitProgress, StopReason};
+    use std::sync::atomic::AtomicBool;
+    let truth = FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0).unwrap();
+    let log = LoggerOptions {
+        noise_m: 5e-5,
+        controller_noise_m: 7.5e-5,
+        skip_s: 30.0,
+        seed: 3,
+        ..LoggerOptions::new(60.0, 100.0)
+    };
+    let trace = rig_trace(&truth, &Experiment::table_4_10(), &log).unwrap();
+    let exp = Experiment::table_4_10().with_initial_state(None).unwrap();
+    let opts = FitOptions {
+        family: FamilyChoice::Auto,
+        seed: 5,
+        max_evaluations: 300,
+        ..FitOptions::default()
+    };
+    let cancel = AtomicBool::new(false);
+    let quiet = |_: &FitProgress| {};
+    let control = FitControl {
+        cancel: &cancel,
+        progress: &quiet,
+    };
+    let first = fit(&trace, &exp, &opts, &control).unwrap();
+    assert_eq!(
+        first.stop_reason,
+        StopReason::MaxEvaluations,
+        "the cap binds"
+    );
+    assert!(first.evaluations <= 300, "{}", first.evaluations);
+    for _ in 0..3 {
+        let again = fit(&trace, &exp, &opts, &control).unwrap();
+        assert_eq!(again.model, first.model);
+        assert_eq!(again.cost, first.cost);
+        assert_eq!(again.evaluations, first.evaluations);
+        assert_eq!(again.candidates, first.candidates);
     }
 }

@@ -137,8 +137,8 @@ impl Default for FitOptions {
             alpha_mps: 0.0,
             seed: 0,
             starts: 2,
-            max_evaluations: 6000,
-            cost_tolerance: 0.01,
+            max_evaluations: 10_000,
+            cost_tolerance: 0.1,
             b_max_nspm: 100.0,
             time_budget_s: None,
         }
@@ -317,6 +317,45 @@ fn check_options(options: &FitOptions) -> Result<()> {
     Ok(())
 }
 
+/// What reporting each family's best point takes (its residuals, its
+/// goodness, its Jacobian, the cost's assumptions, the levels' shifts and
+/// quanta), set aside before any search.
+fn report_reserve(specs: &[Spec]) -> u64 {
+    specs
+        .iter()
+        .map(|s| {
+            2 * s.len() as u64 + 4 + ASSUMPTIONS as u64 + level_shifts(s) as u64 + quantum::RESERVE
+        })
+        .sum()
+}
+
+/// The smallest `max_evaluations` that [`fit`] accepts for `family` with
+/// `static_levels`: one more than what reporting the families' best points
+/// takes. A service can refuse a smaller budget when it is asked for,
+/// before any trace is read; [`fit`] refuses it with
+/// [`Error::BudgetTooSmall`].
+pub fn minimum_evaluations(family: FamilyChoice, static_levels: &StaticLevels) -> u64 {
+    let defaults = FitOptions::default();
+    let (fs, fit_levels, level_sd) = match *static_levels {
+        StaticLevels::Fixed {
+            fs_plus_n,
+            fs_minus_n,
+            uncertainty_n,
+        } => ((fs_plus_n, fs_minus_n), false, uncertainty_n),
+        // What the reserve counts is the parameters, not the levels' values.
+        StaticLevels::Fitted => ((1.0, -1.0), true, [0.0; 2]),
+    };
+    let specs: Vec<Spec> = family
+        .families()
+        .iter()
+        .map(|&f| {
+            Spec::new(f, fs, fit_levels, defaults.b_max_nspm, defaults.alpha_mps)
+                .with_level_uncertainty(level_sd)
+        })
+        .collect();
+    report_reserve(&specs) + 1
+}
+
 /// Fits the slipping force (and, if asked, the static levels) to a PID
 /// limit-cycle trace taken with `exp`.
 pub fn fit(
@@ -358,13 +397,7 @@ pub fn fit(
                 .with_level_uncertainty(level_sd)
         })
         .collect();
-    // Each family's report: its residuals, its goodness, its Jacobian.
-    let reserve: u64 = specs
-        .iter()
-        .map(|s| {
-            2 * s.len() as u64 + 4 + ASSUMPTIONS as u64 + level_shifts(s) as u64 + quantum::RESERVE
-        })
-        .sum();
+    let reserve = report_reserve(&specs);
     // The chosen family's valley walk, where the budget has room for it
     // beside a search worth the name; linear intervals otherwise.
     let walk_cost = specs
@@ -403,21 +436,26 @@ pub fn fit(
         reserve + if walk { walk_cost } else { 0 },
         deadline,
     );
+    // What each family's stages plan for, and the hard cap of each: the
+    // search's budget in proportion to its parameters (a family with more
+    // has longer valleys to descend).
     let share = budget.search_max / families.len() as u64;
-    // Per family, its candidate beside its spec, and its best point.
+    let weight: u64 = specs.iter().map(|s| s.len() as u64).sum::<u64>().max(1);
+    // Per family, its candidate beside its spec, and its best point, and
+    // whether its cap cut its search.
     type BestPoint = (Family, Vec<f64>);
-    let (mut fitted, best_points): (Vec<(Candidate, Spec)>, Vec<BestPoint>) = specs
+    let (results, best_points): (Vec<(Candidate, Spec, bool)>, Vec<BestPoint>) = specs
         .into_par_iter()
         .map(|spec| {
-            let before = budget.evaluations.load(Ordering::Relaxed);
-            let (mut c, z) = fit_family(&obj, &spec, options, &budget, share);
-            // Shared counter: attribute what this family spent (approximate
-            // when families run side by side).
-            c.evaluations = budget.evaluations.load(Ordering::Relaxed) - before;
+            let mine = budget.share(budget.search_max * spec.len() as u64 / weight);
+            let (mut c, z) = fit_family(&obj, &spec, options, &mine, share);
+            c.evaluations = mine.evaluations.load(Ordering::Relaxed);
             let family = c.family;
-            ((c, spec), (family, z))
+            ((c, spec, mine.capped()), (family, z))
         })
         .unzip();
+    let capped = results.iter().any(|r| r.2);
+    let mut fitted: Vec<(Candidate, Spec)> = results.into_iter().map(|(c, s, _)| (c, s)).collect();
     if control.cancel.load(Ordering::Relaxed) {
         return Err(Error::Cancelled);
     }
@@ -510,7 +548,10 @@ pub fn fit(
         ));
     }
     let (mut best, spec) = fitted[0].clone();
-    let stop_reason_searched = budget.reason();
+    let stop_reason_searched = match budget.reason() {
+        Some(StopReason::TimeBudget) => Some(StopReason::TimeBudget),
+        _ => capped.then_some(StopReason::MaxEvaluations),
+    };
     // The chosen family's intervals walked out along their valleys, to the
     // criterion's own scale: a difference of chi-square that the family
     // choice calls noise is not a difference an interval may exclude.

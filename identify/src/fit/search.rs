@@ -1,7 +1,7 @@
 //! The search: argmin's Nelder-Mead in the unconstrained coordinates, under
 //! the fit's budget, cancel flag and progress callback.
 
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -20,14 +20,25 @@ use crate::friction::Family;
 /// its best point (its residuals, its goodness, the Jacobian of its
 /// intervals) are set aside from the start, so the total never passes
 /// `max_evaluations`.
+///
+/// Each family searches on a share of its own ([`Budget::share`]), counted
+/// in the whole fit's budget too: families run side by side, and a pool
+/// they drew from together would let the threads' timing decide which of
+/// them the cap cuts, and so the fit.
 pub(crate) struct Budget<'a> {
     pub control: &'a FitControl<'a>,
-    /// What the searches may spend: `max_evaluations` less the reports'.
+    /// What the searches may spend: `max_evaluations` less the reports'
+    /// (a family's share of it, for a share).
     pub search_max: u64,
     pub deadline: Option<Instant>,
+    /// Spent on this budget (a share's own; the whole fit's counts every
+    /// share's).
     pub evaluations: AtomicU64,
-    pub iterations: AtomicU64,
-    pub best: Mutex<f64>,
+    iterations: AtomicU64,
+    best: Mutex<f64>,
+    /// Whether the cap refused an evaluation the search asked for.
+    refused: AtomicBool,
+    parent: Option<&'a Budget<'a>>,
 }
 
 impl<'a> Budget<'a> {
@@ -44,7 +55,39 @@ impl<'a> Budget<'a> {
             evaluations: AtomicU64::new(0),
             iterations: AtomicU64::new(0),
             best: Mutex::new(f64::INFINITY),
+            refused: AtomicBool::new(false),
+            parent: None,
         }
+    }
+
+    /// A share of `search_max` evaluations of this budget, a hard cap of
+    /// its own: what one family may spend whatever the others do.
+    pub(crate) fn share(&'a self, search_max: u64) -> Budget<'a> {
+        Budget {
+            control: self.control,
+            search_max,
+            deadline: self.deadline,
+            evaluations: AtomicU64::new(0),
+            iterations: AtomicU64::new(0),
+            best: Mutex::new(f64::INFINITY),
+            refused: AtomicBool::new(false),
+            parent: Some(self),
+        }
+    }
+
+    /// The whole fit's budget, which progress reports.
+    fn root(&self) -> &Budget<'a> {
+        self.parent.unwrap_or(self)
+    }
+
+    /// Whether this budget's cap cut the search: it refused an evaluation.
+    pub(crate) fn capped(&self) -> bool {
+        self.refused.load(Ordering::Relaxed)
+    }
+
+    /// Counts a run's `n` iterations, which progress reports.
+    pub(crate) fn add_iterations(&self, n: u64) {
+        self.root().iterations.fetch_add(n, Ordering::Relaxed);
     }
 
     pub(crate) fn cancelled(&self) -> bool {
@@ -71,7 +114,11 @@ impl<'a> Budget<'a> {
         let n = self.evaluations.fetch_add(1, Ordering::Relaxed);
         if n >= self.search_max {
             self.evaluations.fetch_sub(1, Ordering::Relaxed);
+            self.refused.store(true, Ordering::Relaxed);
             return false;
+        }
+        if let Some(p) = self.parent {
+            p.evaluations.fetch_add(1, Ordering::Relaxed);
         }
         true
     }
@@ -79,13 +126,16 @@ impl<'a> Budget<'a> {
     /// Counts `n` evaluations of a report, which the reserve covers.
     pub(crate) fn report(&self, n: u64) {
         self.evaluations.fetch_add(n, Ordering::Relaxed);
+        if let Some(p) = self.parent {
+            p.evaluations.fetch_add(n, Ordering::Relaxed);
+        }
     }
 
     /// Why the fit stopped, as far as the budget knows.
     pub(crate) fn reason(&self) -> Option<StopReason> {
         if self.past_deadline() {
             Some(StopReason::TimeBudget)
-        } else if self.evaluations.load(Ordering::Relaxed) >= self.search_max {
+        } else if self.capped() {
             Some(StopReason::MaxEvaluations)
         } else {
             None
@@ -94,9 +144,10 @@ impl<'a> Budget<'a> {
 
     /// Reports progress after an evaluation of `family` that cost `cost`.
     pub(crate) fn count(&self, family: Family, cost: f64) {
-        let total = self.evaluations.load(Ordering::Relaxed);
+        let root = self.root();
+        let total = root.evaluations.load(Ordering::Relaxed);
         let best = {
-            let mut b = self.best.lock().unwrap_or_else(|e| e.into_inner());
+            let mut b = root.best.lock().unwrap_or_else(|e| e.into_inner());
             if cost < *b {
                 *b = cost;
             }
@@ -106,7 +157,7 @@ impl<'a> Budget<'a> {
             (self.control.progress)(&FitProgress {
                 family,
                 evaluations: total,
-                iterations: self.iterations.load(Ordering::Relaxed),
+                iterations: root.iterations.load(Ordering::Relaxed),
                 best_cost: best,
             });
         }
@@ -203,7 +254,7 @@ pub(crate) fn nelder_mead(
         ),
         Err(_) => (0, false),
     };
-    budget.iterations.fetch_add(iterations, Ordering::Relaxed);
+    budget.add_iterations(iterations);
     let (cost, z) = problem.best.into_inner().unwrap_or_else(|e| e.into_inner());
     RunResult {
         cost,
