@@ -87,6 +87,36 @@ async fn a_settled_trace_is_refused_at_once() {
     assert!(p["detail"].as_str().unwrap().contains("settled"), "{p}");
 }
 
+/// A budget too small to report the families' best points is refused when
+/// it is asked for (naming the minimum the core computes), not when the job
+/// runs; the smallest accepted one is queued.
+#[tokio::test]
+async fn a_budget_too_small_to_report_is_refused_at_once() {
+    let db = Db::sqlite();
+    let server = Server::start(&db, &[]);
+    let api = Api::new(&server, &token(&db, "lab"));
+    let rig = api.create_rig().await;
+    let tr = api.upload_trace(&rig, &synthetic_trace(20.0, 100.0)).await;
+    let minimum = identify::fit::minimum_evaluations(
+        identify::fit::FamilyChoice::Auto,
+        &identify::fit::StaticLevels::Fitted,
+    );
+    let body = |n: u64| json!({"trace_id": tr["id"], "options": {"max_evaluations": n}});
+    let p = problem(
+        api.post_json("/v1/fits", &body(minimum - 1))
+            .send()
+            .await
+            .unwrap(),
+        422,
+    )
+    .await;
+    assert_eq!(p["errors"][0]["column"], "options.max_evaluations", "{p}");
+    let detail = p["detail"].as_str().unwrap();
+    assert!(detail.contains(&format!("at least {minimum}")), "{p}");
+    let accepted = api.create_fit(&body(minimum)).await;
+    assert!(accepted["id"].is_string(), "{accepted}");
+}
+
 #[tokio::test]
 async fn json_and_csv_errors_say_what_to_change() {
     let db = Db::sqlite();

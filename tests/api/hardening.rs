@@ -139,7 +139,7 @@ async fn a_raw_row_without_its_result_is_recomputed() {
         .execute(&pool)
         .await
         .unwrap();
-    api.create_fit(&json!({"trace_id": tr["id"], "sticking_limits_id": sl["id"], "family": "coulomb", "options": {"max_evaluations": 5}}))
+    api.create_fit(&json!({"trace_id": tr["id"], "sticking_limits_id": sl["id"], "family": "coulomb", "options": {"max_evaluations": 300}}))
         .await;
 }
 

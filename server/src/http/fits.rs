@@ -311,6 +311,36 @@ pub async fn create_fit(
                 Some(n) => n,
                 None => cfg.fit_max_evaluations,
             };
+            // A budget that cannot report the families' best points would
+            // fail when the job runs: refuse it now, naming the minimum.
+            if let Ok(choice) = identify::fit::FamilyChoice::parse(req.family.as_str()) {
+                let levels = if req.sticking_limits_id.is_some() {
+                    // The PD levels' values do not enter the count; their
+                    // uncertainty does (it is practically never zero).
+                    identify::fit::StaticLevels::Fixed {
+                        fs_plus_n: 1.0,
+                        fs_minus_n: -1.0,
+                        uncertainty_n: [1.0; 2],
+                    }
+                } else {
+                    identify::fit::StaticLevels::Fitted
+                };
+                let minimum = identify::fit::minimum_evaluations(choice, &levels);
+                if max_evaluations < minimum {
+                    return Err(field(
+                        "options.max_evaluations",
+                        format!(
+                            "must be at least {minimum} for family {}{}: what reporting each family's best point takes, before any search (got {max_evaluations})",
+                            req.family.as_str(),
+                            if req.sticking_limits_id.is_some() {
+                                " with PD levels"
+                            } else {
+                                " with fitted levels"
+                            }
+                        ),
+                    ));
+                }
+            }
             let budget_s = cfg.fit_time_budget().as_secs_f64();
             let time_budget_s = match opts.time_budget_s {
                 Some(t) if !(t.is_finite() && t > 0.0) => {
