@@ -6,6 +6,7 @@
 mod support;
 
 mod auth;
+mod chaos;
 mod errors;
 mod evaluate;
 mod first_hour;

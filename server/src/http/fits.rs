@@ -18,7 +18,7 @@ use super::{idempotent, rfc3339, ApiJson, Stored};
 use crate::auth::AuthLab;
 use crate::error::{ApiError, Problem};
 use crate::state::AppState;
-use crate::store::{new_id, now_ms, CancelOutcome, Fit, FitStatus, NewFit};
+use crate::store::{now_ms, CancelOutcome, Fit, FitStatus, NewFit};
 use crate::wire::analysis::{MotionDto, TraceAnalysisDto};
 use crate::wire::fit::{FamilyChoiceDto, FitResultDto};
 use crate::wire::warning::{WarningCode, WarningDto};
@@ -244,13 +244,14 @@ pub async fn create_fit(
     let raw = serde_json::to_vec(&req).unwrap_or_default();
     let st = state.clone();
     let lab = auth.lab_id.clone();
+    let (st_stored, lab_stored) = (state.clone(), auth.lab_id.clone());
     idempotent(
         &state,
         &auth.lab_id,
         "POST /v1/fits",
         &headers,
         &[&raw],
-        || async move {
+        |id| async move {
             let trace = st
                 .store
                 .get_dataset(&lab, &req.trace_id)
@@ -332,7 +333,7 @@ pub async fn create_fit(
                 None => budget_s,
             };
             let fit = NewFit {
-                id: new_id(),
+                id,
                 lab_id: lab.clone(),
                 rig_id: trace.rig_id.clone(),
                 trace_id: trace.id.clone(),
@@ -354,6 +355,15 @@ pub async fn create_fit(
                     .unwrap_or_default(),
                 location: Some(format!("/v1/fits/{}", fit.id)),
             })
+        },
+        move |id| {
+            let (st, lab) = (st_stored.clone(), lab_stored.clone());
+            async move {
+                // The fit as it is now: it may have run since it was queued.
+                let location = format!("/v1/fits/{id}");
+                let read = get_fit(State(st), AuthLab { lab_id: lab }, Path(id)).await;
+                super::answer_for_stored(StatusCode::ACCEPTED, location, read.map(|j| j.0))
+            }
         },
     )
     .await

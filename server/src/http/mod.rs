@@ -180,33 +180,91 @@ pub fn request_hash(request_parts: &[&[u8]]) -> String {
     hex::encode(h.finalize())
 }
 
+/// The id the resource of a keyed request is created under: a function of
+/// the lab, the route, the key and the request (RFC 9562 version 8, from
+/// SHA-256), so that every attempt of one request targets the same row and
+/// the primary key allows no second one. The resource and the key's
+/// response are two commits: a request killed between them leaves its key
+/// reserved and unanswered, and the retry that takes the key over must meet
+/// the stored row rather than make another. Another lab cannot compute it
+/// (the lab id is its own).
+pub fn keyed_resource_id(lab_id: &str, route: &str, key: &str, request_hash: &str) -> String {
+    let mut h = Sha256::new();
+    for p in [
+        "stickslip keyed resource".as_bytes(),
+        lab_id.as_bytes(),
+        route.as_bytes(),
+        key.as_bytes(),
+        request_hash.as_bytes(),
+    ] {
+        h.update((p.len() as u64).to_le_bytes());
+        h.update(p);
+    }
+    let mut bytes = [0u8; 16];
+    bytes.copy_from_slice(&h.finalize()[..16]);
+    uuid::Builder::from_custom_bytes(bytes)
+        .into_uuid()
+        .to_string()
+}
+
+/// What a creation answers for its resource when that is already stored
+/// (`read` is the resource's own GET): the GET's view under the creation's
+/// `status` and `Location`, or the rejection stored with it (a rejected
+/// upload is kept); `None` when there is no such resource (a 404).
+pub fn answer_for_stored<T: serde::Serialize>(
+    status: StatusCode,
+    location: String,
+    read: Result<T, ApiError>,
+) -> Result<Option<Stored>, ApiError> {
+    match read {
+        Ok(view) => Ok(Some(Stored {
+            status,
+            body: serde_json::to_value(view).unwrap_or_default(),
+            location: Some(location),
+        })),
+        Err(e) if e.status == StatusCode::NOT_FOUND => Ok(None),
+        Err(e) if e.status.is_server_error() => Err(e),
+        Err(e) => Ok(Some(Stored::from(e))),
+    }
+}
+
 /// Runs `f` at most once per (lab, route, `Idempotency-Key`): a retry with
 /// the same key and the same request gets the first response (status, body
 /// and `Location`) again; the same key with a different request is a 422;
 /// a retry while the first is still in flight is a 409. Without the header,
 /// `f` just runs. Server errors are not remembered, so a retry runs again.
 ///
+/// `f` creates its resource under the id it is given; `stored` answers for
+/// the resource of an id if it is already stored (see [`answer_for_stored`]).
+/// A keyed request's id is [`keyed_resource_id`], the same for every attempt.
+///
 /// A reserved request runs in its own task, so a client that disconnects
 /// does not cut it off: it finishes and its response is stored for the
 /// retry. A reservation left unanswered (the process was killed) expires
-/// after `--idempotency-reservation-s`; a retry after that runs the request
-/// again, and the old reservation, should its request still finish, stores
-/// nothing. So a retry either replays the stored response or runs anew,
-/// never both.
-pub async fn idempotent<F, Fut>(
+/// after `--idempotency-reservation-s`, and a retry after that takes it
+/// over. The killed attempt may have committed its resource before it
+/// died: the retry then answers for that resource (marked replayed) instead
+/// of running, and otherwise runs; should the old attempt still be running
+/// and commit first, the retry's insert of the same id fails and it answers
+/// for the old one's resource; the old attempt's response is not stored.
+/// So one request never creates two resources, however often it is retried.
+pub async fn idempotent<F, Fut, S, SFut>(
     state: &AppState,
     lab_id: &str,
     route: &str,
     headers: &HeaderMap,
     request_parts: &[&[u8]],
     f: F,
+    stored: S,
 ) -> Result<Response, ApiError>
 where
-    F: FnOnce() -> Fut,
+    F: FnOnce(String) -> Fut,
     Fut: std::future::Future<Output = Result<Stored, ApiError>> + Send + 'static,
+    S: Fn(String) -> SFut + Send + 'static,
+    SFut: std::future::Future<Output = Result<Option<Stored>, ApiError>> + Send,
 {
     let Some(key) = headers.get(IDEMPOTENCY_KEY) else {
-        return Ok(match f().await {
+        return Ok(match f(crate::store::new_id()).await {
             Ok(s) => s.into_response(),
             Err(e) => e.into_response(),
         });
@@ -227,6 +285,11 @@ where
     let hash = request_hash(request_parts);
     let expired_before_ms =
         crate::store::now_ms() - state.config.idempotency_reservation().as_millis() as i64;
+    let replayed = |mut resp: Response| {
+        resp.headers_mut()
+            .insert("idempotent-replayed", HeaderValue::from_static("true"));
+        resp
+    };
     match state
         .store
         .reserve_idempotency_key(lab_id, route, &key, &hash, expired_before_ms)
@@ -245,46 +308,64 @@ where
             };
             let status = StatusCode::from_u16(status as u16).unwrap_or(StatusCode::OK);
             let body = serde_json::from_str(&body).unwrap_or(serde_json::Value::Null);
-            let mut resp = Stored {
-                status,
-                body,
-                location: rec.location,
-            }
-            .into_response();
-            resp.headers_mut()
-                .insert("idempotent-replayed", HeaderValue::from_static("true"));
-            Ok(resp)
+            Ok(replayed(
+                Stored {
+                    status,
+                    body,
+                    location: rec.location,
+                }
+                .into_response(),
+            ))
         }
         IdempotencyReservation::Reserved(token) => {
-            let work = f();
+            let id = keyed_resource_id(lab_id, route, &key, &hash);
+            let work = f(id.clone());
             let store = state.store.clone();
             let (lab_id, route) = (lab_id.to_string(), route.to_string());
             let task = tokio::spawn(async move {
-                let stored = match work.await {
+                let release = || store.release_idempotency_key(&lab_id, &route, &key, &token);
+                // Stored by an earlier attempt that was cut off before its
+                // response was (the reservation expired, or was released
+                // after a server error past the commit): answered for, not
+                // run again.
+                let earlier = match stored(id.clone()).await {
                     Ok(s) => s,
-                    Err(e) if e.status.is_server_error() => {
-                        // Not remembered: a retry runs again. Kept as an
-                        // error so that its headers (Retry-After) go out.
-                        store
-                            .release_idempotency_key(&lab_id, &route, &key, &token)
-                            .await?;
+                    Err(e) => {
+                        release().await?;
                         return Err(e);
                     }
-                    Err(e) => Stored::from(e),
                 };
-                if stored.status.is_server_error() {
-                    store
-                        .release_idempotency_key(&lab_id, &route, &key, &token)
-                        .await?;
+                let (outcome, was_stored) = match earlier {
+                    Some(s) => (s, true),
+                    None => match work.await {
+                        Ok(s) => (s, false),
+                        Err(e) if e.status.is_server_error() => {
+                            // An attempt still running may have stored the
+                            // same id first: its resource is the answer.
+                            match stored(id.clone()).await {
+                                Ok(Some(s)) => (s, true),
+                                _ => {
+                                    // Not remembered: a retry runs again. Kept as an
+                                    // error so that its headers (Retry-After) go out.
+                                    release().await?;
+                                    return Err(e);
+                                }
+                            }
+                        }
+                        Err(e) => (Stored::from(e), false),
+                    },
+                };
+                if outcome.status.is_server_error() {
+                    release().await?;
                 } else if !store
                     .complete_idempotency_key(
                         &lab_id,
                         &route,
                         &key,
                         &token,
-                        stored.status.as_u16() as i64,
-                        &stored.body.to_string(),
-                        stored.location.as_deref(),
+                        outcome.status.as_u16() as i64,
+                        &outcome.body.to_string(),
+                        outcome.location.as_deref(),
                     )
                     .await?
                 {
@@ -293,10 +374,11 @@ where
                         "the reservation expired before the request finished; its response was not stored"
                     );
                 }
-                Ok::<_, ApiError>(stored)
+                Ok::<_, ApiError>((outcome, was_stored))
             });
-            let stored = task.await.map_err(ApiError::internal)??;
-            Ok(stored.into_response())
+            let (outcome, was_stored) = task.await.map_err(ApiError::internal)??;
+            let resp = outcome.into_response();
+            Ok(if was_stored { replayed(resp) } else { resp })
         }
     }
 }

@@ -11,7 +11,7 @@ use super::{idempotent, known_rig, lab_rig, rfc3339, wire_field_error, ApiJson, 
 use crate::auth::AuthLab;
 use crate::error::{ApiError, Problem};
 use crate::state::{AppState, KnownRig};
-use crate::store::{new_id, now_ms, Rig};
+use crate::store::{now_ms, Rig};
 use crate::wire::rig::{RigCreate, RigDefaults, RigList, RigView};
 
 pub fn router() -> Router<AppState> {
@@ -55,13 +55,14 @@ pub async fn create_rig(
     let raw = serde_json::to_vec(&body).unwrap_or_default();
     let st = state.clone();
     let lab = auth.lab_id.clone();
+    let (st_stored, lab_stored) = (state.clone(), auth.lab_id.clone());
     idempotent(
         &state,
         &auth.lab_id,
         "POST /v1/rigs",
         &headers,
         &[&raw],
-        || async move {
+        |id| async move {
             if body.name.trim().is_empty() || body.name.chars().count() > 200 {
                 return Err(ApiError::invalid_document(
                     "name must be 1-200 characters",
@@ -76,7 +77,7 @@ pub async fn create_rig(
                 ApiError::invalid_document(e.to_string(), vec![wire_field_error(&e)])
             })?;
             let rig = KnownRig {
-                id: new_id(),
+                id,
                 lab_id: lab,
                 name: body.name.trim().to_string(),
                 defaults,
@@ -95,6 +96,18 @@ pub async fn create_rig(
                 rig_view(&rig),
                 format!("/v1/rigs/{}", rig.id),
             ))
+        },
+        move |id| {
+            let (st, lab) = (st_stored.clone(), lab_stored.clone());
+            async move {
+                let location = format!("/v1/rigs/{id}");
+                let read = get_rig(State(st), AuthLab { lab_id: lab }, Path(id)).await;
+                super::answer_for_stored(
+                    axum::http::StatusCode::CREATED,
+                    location,
+                    read.map(|j| j.0),
+                )
+            }
         },
     )
     .await

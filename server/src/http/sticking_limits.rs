@@ -17,7 +17,7 @@ use super::{
 use crate::auth::AuthLab;
 use crate::error::{ApiError, Problem};
 use crate::state::AppState;
-use crate::store::{new_id, now_ms, DatasetKind, NewDataset};
+use crate::store::{now_ms, DatasetKind, NewDataset};
 use crate::wire::static_friction::StaticFrictionDto;
 
 pub fn router() -> Router<AppState> {
@@ -97,14 +97,14 @@ pub async fn upload(
     let st = state.clone();
     let lab = auth.lab_id.clone();
     let hashed = body.clone();
+    let (st_stored, lab_stored, rig_stored) = (state.clone(), auth.lab_id.clone(), rig.id.clone());
     idempotent(
         &state,
         &auth.lab_id,
         &route,
         &headers,
         &[&hashed],
-        || async move {
-            let id = new_id();
+        |id| async move {
             let created_at_ms = now_ms();
             // The raw body is stored verbatim, whatever the estimate makes of
             // it: nothing a rig sends is lost.
@@ -133,6 +133,18 @@ pub async fn upload(
                 view,
                 format!("/v1/rigs/{}/sticking-limits/{id}", rig.id),
             ))
+        },
+        move |id| {
+            let (st, lab, rig_id) = (st_stored.clone(), lab_stored.clone(), rig_stored.clone());
+            async move {
+                let location = format!("/v1/rigs/{rig_id}/sticking-limits/{id}");
+                let read = get_one(State(st), AuthLab { lab_id: lab }, Path((rig_id, id))).await;
+                super::answer_for_stored(
+                    axum::http::StatusCode::CREATED,
+                    location,
+                    read.map(|j| j.0),
+                )
+            }
         },
     )
     .await

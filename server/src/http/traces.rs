@@ -30,7 +30,7 @@ use super::{
 use crate::auth::AuthLab;
 use crate::error::{ApiError, FieldError, Problem};
 use crate::state::AppState;
-use crate::store::{new_id, now_ms, DatasetKind, NewDataset};
+use crate::store::{now_ms, DatasetKind, NewDataset};
 use crate::wire::analysis::TraceAnalysisDto;
 use crate::wire::evaluation::EvaluationDto;
 use crate::wire::experiment::{self, ExperimentDto, MetadataError, ResolvedExperiment};
@@ -212,15 +212,15 @@ pub async fn upload(
     let lab = auth.lab_id.clone();
     let max_rows = state.config.max_rows;
     let hashed = body.clone();
+    let (st_stored, lab_stored, rig_stored) = (state.clone(), auth.lab_id.clone(), rig.id.clone());
     idempotent(
         &state,
         &auth.lab_id,
         &route,
         &headers,
         &[&hashed, meta_bytes.as_bytes()],
-        || async move {
+        |id| async move {
             let resolved = resolve_experiment(&rig.defaults, metadata_raw.as_deref());
-            let id = new_id();
             let created_at_ms = now_ms();
             // The raw body (and header) is stored verbatim, whatever the
             // analysis makes of it: nothing a rig sends is lost. The
@@ -269,6 +269,18 @@ pub async fn upload(
                 view,
                 format!("/v1/rigs/{}/traces/{id}", rig.id),
             ))
+        },
+        move |id| {
+            let (st, lab, rig_id) = (st_stored.clone(), lab_stored.clone(), rig_stored.clone());
+            async move {
+                let location = format!("/v1/rigs/{rig_id}/traces/{id}");
+                let read = get_one(State(st), AuthLab { lab_id: lab }, Path((rig_id, id))).await;
+                super::answer_for_stored(
+                    axum::http::StatusCode::CREATED,
+                    location,
+                    read.map(|j| j.0),
+                )
+            }
         },
     )
     .await
