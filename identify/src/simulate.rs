@@ -892,6 +892,64 @@ mod tests {
         );
     }
 
+    /// Wherever `stays_stuck_for(n)` says so, stepping the next `n` periods
+    /// keeps the mass where it is: checked along a limit cycle of the rig
+    /// with filters (so the controller is rarely settled), with hard and
+    /// with dithered quantizers, at horizons short and long.
+    #[test]
+    fn a_mass_said_to_stay_stuck_stays_stuck() {
+        let c = crate::controller::ControllerConfig::new(
+            Law::Pid,
+            crate::controller::Gains {
+                kp: 18.0,
+                kd: 0.8,
+                ki: 25.0,
+            },
+            Implementation::Sampled {
+                rate_hz: 200.0,
+                position_filter_samples: 1.0,
+                derivative_filter_samples: 5.0,
+            },
+            Some(7.6),
+        )
+        .unwrap();
+        let exp = Experiment::new(
+            0.8,
+            c,
+            crate::controller::Quantization::RIG,
+            Experiment::table_4_10().initial_state,
+        )
+        .unwrap();
+        let model = FrictionModel::stiction(1.6, -1.8, 0.9, -1.0, 1.5, 0.6, 0.0).unwrap();
+        let (mut said, mut held_then_broke) = (0, 0);
+        for (reading, output) in [(0.0, 0.0), (0.5, 0.6)] {
+            let mut sim = Simulator::new(&model, &exp);
+            sim.controller_mut()
+                .set_dither(
+                    reading * exp.quantization.position_m,
+                    output * exp.quantization.force_n,
+                )
+                .unwrap();
+            for k in 0..40_000u64 {
+                let n = [5, 60, 400][(k % 3) as usize];
+                if k % 7 == 0 && sim.stays_stuck_for(n) {
+                    said += 1;
+                    let mut probe = sim.clone();
+                    let x0 = probe.state().x_m;
+                    for _ in 0..n {
+                        probe.step(&mut |_| {});
+                    }
+                    if probe.state().x_m != x0 {
+                        held_then_broke += 1;
+                    }
+                }
+                sim.step(&mut |_| {});
+            }
+        }
+        assert!(said > 100, "the bound is tight enough to be used: {said}");
+        assert_eq!(held_then_broke, 0, "of {said}");
+    }
+
     #[test]
     fn a_controller_without_noise_keeps_its_hard_quantizers() {
         let exp = Experiment::table_4_10();

@@ -41,7 +41,9 @@ pub struct FitArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Budget of simulator runs (cost evaluations) over every family: a
-    /// hard cap; the fit ends with the best model so far when it is spent.
+    /// hard cap, split among an auto fit's families in proportion to their
+    /// parameters; a family whose share is spent ends with its best model so
+    /// far, and the fit says so (stop reason max_evaluations).
     #[arg(long, default_value_t = identify::fit::FitOptions::default().max_evaluations)]
     pub max_evaluations: u64,
     /// Wall-clock budget of the search (s): when it is spent the fit ends

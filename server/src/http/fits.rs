@@ -38,8 +38,10 @@ pub const DEFAULT_SEED: u64 = 0;
 #[derive(Debug, Clone, Default, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FitOptions {
-    /// Most cost evaluations (simulations), at least 1. Capped at the server's budget (the
-    /// fit's `warnings` then say so, code `evaluation_budget_capped`).
+    /// Most cost evaluations (simulations). At least what reporting the families' best
+    /// points takes (a 422 names that minimum: a few dozen for one family, about a hundred
+    /// for `auto`). Capped at the server's budget (the fit's `warnings` then say so, code
+    /// `evaluation_budget_capped`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(minimum = 1)]
     pub max_evaluations: Option<u64>,
