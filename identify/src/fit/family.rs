@@ -20,13 +20,6 @@ use super::shots::{ix, Measured};
 use super::{quantum, start, uncertainty};
 use super::{Candidate, FitOptions, Objective, ParamEstimate, StopReason};
 
-/// Levenberg-Marquardt steps that rank a family's starts, and how many of
-/// the best go on to the bottom of their valleys, `DESCENT_STEPS` steps in
-/// all.
-const RANK_STEPS: usize = 3;
-const DESCENTS: usize = 2;
-const DESCENT_STEPS: usize = 15;
-
 /// A point of the whole cost: `(cost, z, residuals)`.
 type Seen = (f64, Vec<f64>, Vec<f64>);
 
@@ -119,32 +112,13 @@ pub(super) fn fit_family(
         let mut best: Option<(Vec<f64>, f64)> = None;
         let here = [z_joint.clone()];
         let from: &[Vec<f64>] = if sweep == 0 { &starts } else { &here };
-        // Every start a few steps down its valley, which ranks them; only
-        // the best go on to the bottom (starts that share a valley would
-        // each pay the whole descent for one answer).
-        let mut ranked: Vec<(Vec<f64>, f64)> = Vec::new();
         for z0 in from {
             if budget.exhausted() {
                 break;
             }
             let zd0: Vec<f64> = idx.iter().map(|&i| z0[i]).collect();
-            let (zd, c, e) = uncertainty::polish(&res_d, &zd0, RANK_STEPS);
+            let (zd, c, e) = uncertainty::polish(&res_d, &zd0, 15);
             evals_dir += e;
-            ranked.push((zd, c));
-        }
-        ranked.sort_by(|a, b| a.1.total_cmp(&b.1));
-        for (zd0, c0) in ranked.into_iter().take(DESCENTS) {
-            let (zd, c) = if budget.exhausted() {
-                (zd0, c0)
-            } else {
-                let (zd, c, e) = uncertainty::polish(&res_d, &zd0, DESCENT_STEPS - RANK_STEPS);
-                evals_dir += e;
-                if c < c0 {
-                    (zd, c)
-                } else {
-                    (zd0, c0)
-                }
-            };
             if best.as_ref().is_none_or(|b| c < b.1) {
                 best = Some((zd, c));
             }
