@@ -265,33 +265,7 @@ async fn send(
 /// with sensor noise drawn from `seed`, so that every upload's body is its
 /// own: a second row with the same body can only be a duplicate.
 fn noisy_trace(seed: u64) -> String {
-    use identify::friction::FrictionModel;
-    use identify::synthetic::{rig_trace, LoggerOptions};
-    let mut doc = rig_body();
-    doc.as_object_mut().unwrap().remove("name");
-    doc["initial_state"] = json!({"x_m": 0.3, "v_mps": 0.0});
-    let exp = stickslip_server::wire::parse_experiment_json(&doc.to_string()).unwrap();
-    let model = FrictionModel::stiction(1.744, -1.439, 1.69, -1.39, 20.0, 3.0, 0.01).unwrap();
-    let tr = rig_trace(
-        &model,
-        &exp,
-        &LoggerOptions {
-            noise_m: 5e-5,
-            seed,
-            ..LoggerOptions::new(20.0, 50.0)
-        },
-    )
-    .unwrap();
-    let mut s = String::from("t,x,u\n");
-    for i in 0..tr.len() {
-        s.push_str(&format!(
-            "{},{},{}\n",
-            tr.t_s()[i],
-            tr.x_m()[i],
-            tr.u_n()[i]
-        ));
-    }
-    s
+    synthetic_trace_with(20.0, 50.0, 5e-5, seed)
 }
 
 async fn upload(

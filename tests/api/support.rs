@@ -394,6 +394,12 @@ pub fn initial_state_header() -> &'static str {
 /// A synthetic rig trace (Table 4.11's stiction model on the rig of Table
 /// 4.10, from x0 = 0.3 m), as CSV.
 pub fn synthetic_trace(duration_s: f64, log_hz: f64) -> String {
+    synthetic_trace_with(duration_s, log_hz, 0.0, 7)
+}
+
+/// [`synthetic_trace`] with the logger's position noise (m, RMS) drawn
+/// from `seed`.
+pub fn synthetic_trace_with(duration_s: f64, log_hz: f64, noise_m: f64, seed: u64) -> String {
     use identify::friction::FrictionModel;
     use identify::synthetic::{rig_trace, LoggerOptions};
     let mut doc = rig_body();
@@ -405,7 +411,8 @@ pub fn synthetic_trace(duration_s: f64, log_hz: f64) -> String {
         &model,
         &exp,
         &LoggerOptions {
-            seed: 7,
+            noise_m,
+            seed,
             ..LoggerOptions::new(duration_s, log_hz)
         },
     )
