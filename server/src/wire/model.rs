@@ -190,6 +190,22 @@ mod tests {
         parse_model_json(&v.to_string()).unwrap_err()
     }
 
+    /// The fuzzer's finds (`fuzz/regressions/model_json`): a number written
+    /// with very many digits must parse to the correctly rounded `f64`, or
+    /// the model written back (shortest round-trip digits) parses to another
+    /// model, 1 ulp away (serde_json's `float_roundtrip`).
+    #[test]
+    fn long_numbers_parse_correctly_rounded_and_round_trip() {
+        for text in [
+            include_str!("../../../fuzz/regressions/model_json/float-roundtrip-1ulp.json"),
+            include_str!("../../../fuzz/regressions/model_json/float-roundtrip-98-digits.json"),
+        ] {
+            let m = parse_model_json(text).unwrap();
+            let back = model_to_json(&m).to_string();
+            assert_eq!(parse_model_json(&back).unwrap(), m, "{back}");
+        }
+    }
+
     #[test]
     fn spec_example_parses_and_round_trips() {
         let m = parse_model_json(&spec().to_string()).unwrap();
