@@ -8,7 +8,7 @@ use crate::trace::{analyze, AnalysisOptions, Trace, TraceAnalysis};
 
 use super::family::INTERVAL_DELTA_CHI2;
 use super::objective::{
-    fit_shot, pass, residuals_assuming, shot_residuals, sum_sq, Assumptions, Shots,
+    fit_shot, pass, residuals_assuming, shot_residuals, sum_sq, Assumptions, Shots, Stop,
 };
 use super::shots::{self, ix, Measured, ShotStart};
 use super::Goodness;
@@ -105,16 +105,24 @@ impl<'a> Objective<'a> {
             model,
             Shots::All,
             &Assumptions::PHYSICS,
-        );
+            &Stop::NEVER,
+        )
+        .expect("nothing stops it");
         (sum_sq(&r), r.len())
     }
 
     /// The misfit of `model`, by shot and reading.
     pub fn evaluate(&self, model: &FrictionModel) -> Evaluation {
+        self.evaluate_until(model, &Stop::NEVER)
+            .expect("nothing stops it")
+    }
+
+    /// [`Objective::evaluate`], `None` where `stop` stopped it first.
+    fn evaluate_until(&self, model: &FrictionModel, stop: &Stop) -> Option<Evaluation> {
         let m = &self.measured;
         let mut groups = Vec::new();
         let mut buf = Vec::new();
-        let (fits, readings) = pass(m, self.exp, model, &Assumptions::PHYSICS);
+        let (fits, readings) = pass(m, self.exp, model, &Assumptions::PHYSICS, stop)?;
         for (shot, f) in m.shots.iter().zip(&fits) {
             buf.clear();
             shot_residuals(m, shot, f, &mut buf);
@@ -153,13 +161,13 @@ impl<'a> Objective<'a> {
         }
         let chi2: f64 = groups.iter().map(|g| g.chi2).sum();
         let n: usize = groups.iter().map(|g| g.count).sum();
-        Evaluation {
+        Some(Evaluation {
             chi2,
             residuals: n,
             reduced_chi2: chi2 / n.max(1) as f64,
             sigma_x_m: m.sigma_x_m,
             groups,
-        }
+        })
     }
 
     /// Each shot of `model` laid over the log: per shot, the logged samples
@@ -170,7 +178,15 @@ impl<'a> Objective<'a> {
         m.shots
             .iter()
             .map(|shot| {
-                let f = fit_shot(m, self.exp, model, shot, &Assumptions::PHYSICS);
+                let f = fit_shot(
+                    m,
+                    self.exp,
+                    model,
+                    shot,
+                    &Assumptions::PHYSICS,
+                    &Stop::NEVER,
+                )
+                .expect("nothing stops it");
                 (shot.first..shot.last)
                     .map(|i| (m.t[i], m.x[i], f.path.at(m.t[i] - f.tau_s).0))
                     .collect()
@@ -178,8 +194,15 @@ impl<'a> Objective<'a> {
             .collect()
     }
 
-    pub(super) fn goodness(&self, model: &FrictionModel, k: usize) -> Goodness {
-        let e = self.evaluate(model);
+    /// How well `model` of `k` parameters reproduces the trace; `None`
+    /// where `stop` stopped it first.
+    pub(super) fn goodness(
+        &self,
+        model: &FrictionModel,
+        k: usize,
+        stop: &Stop,
+    ) -> Option<Goodness> {
+        let e = self.evaluate_until(model, stop)?;
         let dof = e.residuals.saturating_sub(k).max(1);
         let rms = |it: &mut dyn Iterator<Item = (f64, usize)>| {
             let (mut s, mut n) = (0.0, 0usize);
@@ -194,7 +217,7 @@ impl<'a> Objective<'a> {
             }
         };
         let slips = |g: &&ResidualGroup| !matches!(g.kind, ResidualKind::Breakaway(_));
-        Goodness {
+        Some(Goodness {
             interval_delta_chi2: INTERVAL_DELTA_CHI2 * (e.chi2 / dof as f64).max(1.0),
             chi2: e.chi2,
             dof,
@@ -214,7 +237,7 @@ impl<'a> Objective<'a> {
                 .iter()
                 .filter(|g| matches!(g.kind, ResidualKind::Breakaway(_)))
                 .map(|g| (g.rms * g.rms, 1))),
-        }
+        })
     }
 }
 

@@ -11,7 +11,7 @@ use crate::controller::Experiment;
 use crate::friction::Direction;
 
 use super::objective::{
-    clusters, overdispersion, residuals, residuals_assuming, sum_sq, Assumptions, Shots,
+    clusters, overdispersion, residuals, residuals_assuming, sum_sq, Assumptions, Shots, Stop,
     MAX_RESIDUAL,
 };
 use super::params::{self, Spec};
@@ -24,18 +24,20 @@ use super::{Candidate, FitOptions, Objective, ParamEstimate, StopReason};
 type Seen = (f64, Vec<f64>, Vec<f64>);
 
 /// One family's search: grid, Nelder-Mead from the best starts, polish,
-/// intervals.
+/// intervals. `None` when the caller cancelled it.
 pub(super) fn fit_family(
     obj: &Objective,
     spec: &Spec,
     options: &FitOptions,
     budget: &Budget,
     share: u64,
-) -> (Candidate, Vec<f64>) {
+) -> Option<(Candidate, Vec<f64>)> {
     let (m, exp) = (&obj.measured, obj.exp);
-    let raw_res = |z: &[f64]| -> Option<Vec<f64>> {
+    let (searching, reporting) = (budget.search_stop(), budget.report_stop());
+    // `None` for a point whose model is invalid, or where `stop` stopped it.
+    let raw_res = |z: &[f64], stop: &Stop| -> Option<Vec<f64>> {
         let model = spec.model(z).ok()?;
-        Some(residuals(m, exp, &model, Shots::All))
+        residuals(m, exp, &model, Shots::All, stop)
     };
     let worst = MAX_RESIDUAL * MAX_RESIDUAL * m.x.len() as f64;
     // The best point of the whole cost seen so far, with its residuals:
@@ -53,7 +55,7 @@ pub(super) fn fit_family(
         if !budget.spend() {
             return None;
         }
-        let r = raw_res(z)?;
+        let r = raw_res(z, &searching)?;
         keep(z, &r);
         Some(r)
     };
@@ -69,7 +71,15 @@ pub(super) fn fit_family(
     // directions and every shot (the start-up's included) ends it.
     let n_starts = options.starts.max(1) + 3;
     let spend = || budget.spend();
-    let (starts, scan_evals) = start::starts(m, exp, spec, n_starts, (share / 2) as usize, &spend);
+    let (starts, scan_evals) = start::starts(
+        m,
+        exp,
+        spec,
+        n_starts,
+        (share / 2) as usize,
+        &spend,
+        &searching,
+    );
     let mut z_joint = starts[0].clone();
     let mut iterations = 0;
     let mut converged = true;
@@ -98,17 +108,22 @@ pub(super) fn fit_family(
             }
             z
         };
-        let raw_res_d = |zd: &[f64]| -> Option<Vec<f64>> {
-            let model = spec.model(&embed(zd)).ok()?;
-            Some(residuals(m, exp, &model, Shots::Breaking(d)))
-        };
         let res_d = |zd: &[f64]| -> Option<Vec<f64>> {
             if !budget.spend() {
                 return None;
             }
-            raw_res_d(zd)
+            let model = spec.model(&embed(zd)).ok()?;
+            residuals(m, exp, &model, Shots::Breaking(d), &searching)
         };
-        let cost_d = |zd: &[f64]| -> f64 { raw_res_d(zd).map_or(worst, |r| sum_sq(&r)) };
+        // An invalid point costs the worst; a stopped one has no cost.
+        let cost_d = |zd: &[f64]| -> Option<f64> {
+            match spec.model(&embed(zd)) {
+                Ok(model) => {
+                    residuals(m, exp, &model, Shots::Breaking(d), &searching).map(|r| sum_sq(&r))
+                }
+                Err(_) => Some(worst),
+            }
+        };
         let mut best: Option<(Vec<f64>, f64)> = None;
         let here = [z_joint.clone()];
         let from: &[Vec<f64>] = if sweep == 0 { &starts } else { &here };
@@ -171,7 +186,7 @@ pub(super) fn fit_family(
             // The budget ran out before one whole evaluation: report the
             // best start, out of the reserve.
             budget.report(1);
-            let r = raw_res(&z_joint).unwrap_or_default();
+            let r = raw_res(&z_joint, &reporting).unwrap_or_default();
             (z_joint, r)
         }
     };
@@ -180,7 +195,7 @@ pub(super) fn fit_family(
     let (z, r) = if spec.fits_levels() {
         let zs = quantum::snap_levels(m, exp, spec, &z, budget);
         budget.report(1);
-        match raw_res(&zs) {
+        match raw_res(&zs, &reporting) {
             Some(rs) => (zs, rs),
             None => (z, r),
         }
@@ -200,10 +215,11 @@ pub(super) fn fit_family(
         &model,
         Shots::All,
         &Assumptions::PHYSICS,
-    ));
-    let (parameters, c_hat) = intervals(obj, spec, &z, &r, budget, None);
-    let goodness = obj.goodness(&model, k);
-    (
+        &reporting,
+    )?);
+    let (parameters, c_hat) = intervals(obj, spec, &z, &r, budget, None)?;
+    let goodness = obj.goodness(&model, k, &reporting)?;
+    Some((
         Candidate {
             family: spec.family,
             model,
@@ -221,14 +237,14 @@ pub(super) fn fit_family(
             }),
         },
         z,
-    )
+    ))
 }
 
 /// The intervals of `spec`'s parameters at `z` (residuals `r`), out of the
 /// reserve, and the overdispersion of the residuals there. `walk`: the
 /// interval threshold of the cost (`Δχ²`) out to which each parameter's
 /// valley is walked (see [`uncertainty::walk_valley`]); linear intervals
-/// only without it.
+/// only without it. `None` when the caller cancelled it.
 pub(super) fn intervals(
     obj: &Objective,
     spec: &Spec,
@@ -236,13 +252,14 @@ pub(super) fn intervals(
     r: &[f64],
     budget: &Budget,
     walk: Option<f64>,
-) -> (Vec<ParamEstimate>, f64) {
+) -> Option<(Vec<ParamEstimate>, f64)> {
     let (m, exp) = (&obj.measured, obj.exp);
     let k = spec.len();
     let model = spec.model(z).expect("the transforms keep parameters valid");
+    let stop = budget.report_stop();
     let raw_res = |z: &[f64]| -> Option<Vec<f64>> {
         let model = spec.model(z).ok()?;
-        Some(residuals(m, exp, &model, Shots::All))
+        residuals(m, exp, &model, Shots::All, &stop)
     };
     let c = sum_sq(r);
     let dof = r.len().saturating_sub(k).max(1);
@@ -253,10 +270,13 @@ pub(super) fn intervals(
     let systematic = j.as_ref().and_then(|j| {
         let shifted: Vec<Option<Vec<f64>>> = assumption_shifts(m, exp)
             .iter()
-            .map(|a| Some(residuals_assuming(m, exp, &model, Shots::All, a)))
+            .map(|a| residuals_assuming(m, exp, &model, Shots::All, a, &stop))
             .collect();
         let mut var = uncertainty::systematic_variance(j, r, &shifted)?;
-        for (v, l) in var.iter_mut().zip(level_variance(obj, spec, z, j, r)) {
+        for (v, l) in var
+            .iter_mut()
+            .zip(level_variance(obj, spec, z, j, r, &stop))
+        {
             *v += l;
         }
         Some(var)
@@ -282,10 +302,13 @@ pub(super) fn intervals(
         systematic: systematic.as_deref(),
         walked: walked.as_deref(),
     };
-    (
+    if budget.cancelled() {
+        return None;
+    }
+    Some((
         uncertainty::estimates(spec, z, &model, &at),
         overdispersion(r, &cl),
-    )
+    ))
 }
 
 /// The rise of chi-square (in units of the criterion's scale) that bounds
@@ -325,6 +348,7 @@ fn level_variance(
     z: &[f64],
     j: &nalgebra::DMatrix<f64>,
     r: &[f64],
+    stop: &Stop,
 ) -> Vec<f64> {
     let (m, exp) = (&obj.measured, obj.exp);
     let mut var = vec![0.0; z.len()];
@@ -343,7 +367,9 @@ fn level_variance(
         let Ok(shifted_model) = moved.model(z) else {
             continue;
         };
-        let rk = residuals(m, exp, &shifted_model, Shots::All);
+        let Some(rk) = residuals(m, exp, &shifted_model, Shots::All, stop) else {
+            continue;
+        };
         let Some(Some(step)) = uncertainty::gauss_newton_steps(j, r, &[Some(rk)])
             .map(|s| s.into_iter().next().flatten())
         else {

@@ -123,9 +123,12 @@ pub struct FitOptions {
     pub cost_tolerance: f64,
     /// Upper bound of the viscous coefficients (N·s/m).
     pub b_max_nspm: f64,
-    /// Wall-clock budget of the search (s): when it is spent the fit ends
-    /// with the best model so far and [`StopReason::TimeBudget`]. `None`:
-    /// no limit but the evaluations'.
+    /// Wall-clock budget of the fit (s). The search ends with the best
+    /// model so far and [`StopReason::TimeBudget`] where the time left is
+    /// what reporting it takes at the pace of the evaluations so far (its
+    /// intervals then are not walked along their valleys); an evaluation
+    /// still running at the budget's end is abandoned. `None`: no limit but
+    /// the evaluations'.
     pub time_budget_s: Option<f64>,
 }
 
@@ -434,6 +437,8 @@ pub fn fit(
         control,
         options.max_evaluations,
         reserve + if walk { walk_cost } else { 0 },
+        // A search the clock cut is not walked (below).
+        reserve,
         deadline,
     );
     // What each family's stages plan for, and the hard cap of each: the
@@ -444,21 +449,23 @@ pub fn fit(
     // Per family, its candidate beside its spec, and its best point, and
     // whether its cap cut its search.
     type BestPoint = (Family, Vec<f64>);
-    let (results, best_points): (Vec<(Candidate, Spec, bool)>, Vec<BestPoint>) = specs
+    type Searched = ((Candidate, Spec, bool), BestPoint);
+    let searched: Option<Vec<Searched>> = specs
         .into_par_iter()
         .map(|spec| {
             let mine = budget.share(budget.search_max * spec.len() as u64 / weight);
-            let (mut c, z) = fit_family(&obj, &spec, options, &mine, share);
+            let (mut c, z) = fit_family(&obj, &spec, options, &mine, share)?;
             c.evaluations = mine.evaluations.load(Ordering::Relaxed);
             let family = c.family;
-            ((c, spec, mine.capped()), (family, z))
+            Some(((c, spec, mine.capped()), (family, z)))
         })
-        .unzip();
+        .collect();
+    let (results, best_points): (Vec<(Candidate, Spec, bool)>, Vec<BestPoint>) = match searched {
+        Some(s) if !control.cancel.load(Ordering::Relaxed) => s.into_iter().unzip(),
+        _ => return Err(Error::Cancelled),
+    };
     let capped = results.iter().any(|r| r.2);
     let mut fitted: Vec<(Candidate, Spec)> = results.into_iter().map(|(c, s, _)| (c, s)).collect();
-    if control.cancel.load(Ordering::Relaxed) {
-        return Err(Error::Cancelled);
-    }
     // The criterion in units of the misfit the best-fitting model leaves
     // (quasi-AIC, Burnham and Anderson): where a misfit runs through whole
     // slips, chi-square differences are inflated by the same factor as the
@@ -558,12 +565,19 @@ pub fn fit(
     if !walk {
         notes.push("intervals from the Jacobian alone: the evaluation budget leaves no room to walk them out along their valleys".into());
     }
+    // Past the deadline the walk, most of the reports' evaluations, would
+    // run that far over the time budget.
+    let late = budget.reason() == Some(StopReason::TimeBudget);
+    if walk && late {
+        notes.push("intervals from the Jacobian alone: the time budget ran out before they could be walked out along their valleys".into());
+    }
+    let walk = walk && !late;
     if let Some((_, z)) = best_points.iter().find(|(f, _)| walk && *f == best.family) {
         budget.report(1);
         if let Some(r) = spec
             .model(z)
             .ok()
-            .map(|model| residuals(m, exp, &model, Shots::All))
+            .and_then(|model| residuals(m, exp, &model, Shots::All, &budget.report_stop()))
         {
             // The same critical value as the linear intervals': few
             // slips leave the criterion's scale itself uncertain.
@@ -571,7 +585,8 @@ pub fn fit(
             let threshold = INTERVAL_DELTA_CHI2.max(crit * crit) * s2;
             best.goodness.interval_delta_chi2 = threshold;
             fitted[0].0.goodness.interval_delta_chi2 = threshold;
-            let (parameters, _) = intervals(&obj, &spec, z, &r, &budget, Some(threshold));
+            let (parameters, _) =
+                intervals(&obj, &spec, z, &r, &budget, Some(threshold)).ok_or(Error::Cancelled)?;
             best.parameters = parameters;
             fitted[0].0.parameters = best.parameters.clone();
         }

@@ -9,6 +9,9 @@
 //! What is left is the slip's shape and its rest position: what the
 //! slipping force decides.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
 use crate::controller::{breakaway_threshold, quantize_nearest, Experiment, Rounding};
 use crate::friction::{Direction, FrictionModel};
 use crate::simulate::Simulator;
@@ -18,6 +21,36 @@ use super::shots::{ix, ControllerNoise, Measured, Shot, ShotStart};
 /// A residual is capped here (in standard errors) so that a wild model's
 /// cost stays finite: argmin's Nelder-Mead unwraps its costs.
 pub(crate) const MAX_RESIDUAL: f64 = 1e3;
+
+/// When an evaluation gives up part-way: the caller's cancel flag and, for
+/// a search's evaluations, the fit's deadline. One evaluation of a long
+/// trace simulates millions of controller periods, so the shot loop asks
+/// every [`POLL_PERIODS`] periods, not only between evaluations.
+#[derive(Clone, Copy, Default)]
+pub(crate) struct Stop<'a> {
+    pub cancel: Option<&'a AtomicBool>,
+    pub deadline: Option<Instant>,
+}
+
+impl Stop<'_> {
+    /// An evaluation asked for by itself (`evaluate`, `chi2`): it runs to
+    /// its end.
+    pub(crate) const NEVER: Stop<'static> = Stop {
+        cancel: None,
+        deadline: None,
+    };
+
+    /// Whether the evaluation must stop now.
+    pub(crate) fn now(&self) -> bool {
+        self.cancel.is_some_and(|c| c.load(Ordering::Relaxed))
+            || self.deadline.is_some_and(|d| Instant::now() >= d)
+    }
+}
+
+/// How many controller periods a shot simulates between two looks at its
+/// [`Stop`]: a few hundred microseconds of simulation, against a look's
+/// tens of nanoseconds.
+pub(crate) const POLL_PERIODS: usize = 4096;
 
 /// Which shots a cost sums.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -217,7 +250,9 @@ fn shot_x_m(shot: &Shot) -> f64 {
     }
 }
 
-/// Simulates one shot over `horizon_s` from its start.
+/// Simulates one shot over `horizon_s` from its start; `None` where
+/// `stop` said to stop first.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn simulate_shot(
     model: &FrictionModel,
     exp: &Experiment,
@@ -226,7 +261,11 @@ pub(crate) fn simulate_shot(
     kick_n: f64,
     assume: &Assumptions,
     noise: &ControllerNoise,
-) -> Path {
+    stop: &Stop,
+) -> Option<Path> {
+    if stop.now() {
+        return None;
+    }
     let mut sim = match shot.start {
         ShotStart::Breakaway {
             x_m,
@@ -266,7 +305,14 @@ pub(crate) fn simulate_shot(
         sim.controller_mut()
             .shift_integral_force(-direction.sign() * kick_n);
     }
+    let mut next_look = x.len() + POLL_PERIODS;
     while x.len() <= steps {
+        if x.len() >= next_look {
+            if stop.now() {
+                return None;
+            }
+            next_look = x.len() + POLL_PERIODS;
+        }
         let held = sim.skip_stuck((steps + 1 - x.len()) as u64, &mut |_| {});
         if held > 0 {
             let (xs, vs) = (sim.state().x_m, sim.state().v_mps);
@@ -289,7 +335,7 @@ pub(crate) fn simulate_shot(
         x.push(sim.state().x_m);
         v.push(sim.state().v_mps);
     }
-    Path::new(period, x, v)
+    Some(Path::new(period, x, v))
 }
 
 /// The shot's quantizers as the rig's noisy reading sees them on average.
@@ -405,14 +451,16 @@ pub(crate) fn fit_shot(
     model: &FrictionModel,
     shot: &Shot,
     assume: &Assumptions,
-) -> ShotFit {
+    stop: &Stop,
+) -> Option<ShotFit> {
     let kick = shot
         .direction()
         .and_then(|d| m.readings[ix(d)].as_ref())
         .map_or(0.0, |r| r.bias_n);
-    let path = simulate_shot(model, exp, shot, horizon_s(m, shot), kick, assume, &m.noise);
+    let horizon = horizon_s(m, shot);
+    let path = simulate_shot(model, exp, shot, horizon, kick, assume, &m.noise, stop)?;
     let tau_s = align(m, shot, &path);
-    ShotFit { tau_s, path }
+    Some(ShotFit { tau_s, path })
 }
 
 /// Pushes the shot's residuals (in standard errors).
@@ -471,14 +519,16 @@ fn takes(which: Shots, shot: &Shot) -> bool {
     }
 }
 
-/// All residuals of `model` for the shots selected.
+/// All residuals of `model` for the shots selected; `None` where `stop`
+/// said to stop first.
 pub(crate) fn residuals(
     m: &Measured,
     exp: &Experiment,
     model: &FrictionModel,
     which: Shots,
-) -> Vec<f64> {
-    residuals_assuming(m, exp, model, which, &Assumptions::NONE)
+    stop: &Stop,
+) -> Option<Vec<f64>> {
+    residuals_assuming(m, exp, model, which, &Assumptions::NONE, stop)
 }
 
 /// [`residuals`] under shifted [`Assumptions`].
@@ -488,18 +538,19 @@ pub(crate) fn residuals_assuming(
     model: &FrictionModel,
     which: Shots,
     assume: &Assumptions,
-) -> Vec<f64> {
+    stop: &Stop,
+) -> Option<Vec<f64>> {
     let mut out = Vec::with_capacity(m.x.len().min(1 << 20));
     let mut sums: ReadingSums = [(0.0, 0); 2];
     for shot in m.shots.iter().filter(|s| takes(which, s)) {
-        let f = fit_shot(m, exp, model, shot, assume);
+        let f = fit_shot(m, exp, model, shot, assume, stop)?;
         shot_residuals(m, shot, &f, &mut out);
         add_reading(&mut sums, m, exp, model, shot, f.tau_s, assume);
     }
     for d in [Direction::Positive, Direction::Negative] {
         out.extend(reading_residual(m, &sums, d));
     }
-    out
+    Some(out)
 }
 
 /// Every shot's fit and the readings' residuals: what an evaluation
@@ -509,19 +560,17 @@ pub(crate) fn pass(
     exp: &Experiment,
     model: &FrictionModel,
     assume: &Assumptions,
-) -> (Vec<ShotFit>, [Option<f64>; 2]) {
+    stop: &Stop,
+) -> Option<(Vec<ShotFit>, [Option<f64>; 2])> {
     let mut sums: ReadingSums = [(0.0, 0); 2];
-    let fits: Vec<ShotFit> = m
-        .shots
-        .iter()
-        .map(|shot| {
-            let f = fit_shot(m, exp, model, shot, assume);
-            add_reading(&mut sums, m, exp, model, shot, f.tau_s, assume);
-            f
-        })
-        .collect();
+    let mut fits = Vec::with_capacity(m.shots.len());
+    for shot in &m.shots {
+        let f = fit_shot(m, exp, model, shot, assume, stop)?;
+        add_reading(&mut sums, m, exp, model, shot, f.tau_s, assume);
+        fits.push(f);
+    }
     let r = [Direction::Positive, Direction::Negative].map(|d| reading_residual(m, &sums, d));
-    (fits, r)
+    Some((fits, r))
 }
 
 /// The residual count of each cluster of [`residuals`] with `Shots::All`,
@@ -595,12 +644,69 @@ mod tests {
             0.0,
             &Assumptions::NONE,
             &ControllerNoise::default(),
-        );
+            &Stop::NEVER,
+        )
+        .expect("nothing stops it");
         // Moving within the first two periods: the start force is beyond Fs+.
         assert!(p.x[2] > -0.005, "{:?}", &p.x[..3]);
         assert!(p.rest_x_m() > -0.004, "rest at {}", p.rest_x_m());
         assert!(p.v[2..].contains(&0.0), "comes to rest");
         let (x, v) = p.at(0.0123);
         assert!(x > -0.005 && v > 0.0);
+    }
+
+    #[test]
+    fn a_shot_stops_part_way_when_its_stop_says_so() {
+        let exp = Experiment::table_4_10().with_initial_state(None).unwrap();
+        let m = FrictionModel::stiction(1.744, -1.439, 1.2, -1.0, 2.0, 3.0, 0.0).unwrap();
+        let shot = Shot {
+            start: ShotStart::Breakaway {
+                x_m: -0.005,
+                direction: Direction::Positive,
+                entered_from: Some(Direction::Negative),
+            },
+            first: 0,
+            last: 2,
+            mid_t_s: 0.1,
+            mid_x_m: 0.0,
+            rest_x_m: 0.005,
+            departure_s: 0.0,
+            force_ramp: None,
+            force_noise_n: 0.0,
+            force_noise_robust_n: 0.0,
+        };
+        let run = |horizon_s: f64, stop: &Stop| {
+            simulate_shot(
+                &m,
+                &exp,
+                &shot,
+                horizon_s,
+                0.0,
+                &Assumptions::NONE,
+                &ControllerNoise::default(),
+                stop,
+            )
+        };
+        // The rig limit-cycles under its PID: a long shot slips again and
+        // again, and is simulated period by period to its horizon.
+        let p = run(60.0, &Stop::NEVER).expect("nothing stops it");
+        let slips =
+            p.v.windows(2)
+                .filter(|w| w[0] == 0.0 && w[1] != 0.0)
+                .count();
+        assert!(slips >= 3, "{slips} slips in 60 s");
+        let cancel = AtomicBool::new(true);
+        let cancelled = Stop {
+            cancel: Some(&cancel),
+            deadline: None,
+        };
+        assert!(run(60.0, &cancelled).is_none(), "cancelled before it began");
+        // A deadline that passes during a shot of millions of periods stops
+        // it there: the look at its start passed, a later one did not.
+        let soon = Stop {
+            cancel: None,
+            deadline: Some(Instant::now() + std::time::Duration::from_millis(1)),
+        };
+        assert!(run(1e5, &soon).is_none(), "stopped part-way");
     }
 }

@@ -45,6 +45,7 @@ pub(crate) fn snap_levels(
     budget: &Budget,
 ) -> Vec<f64> {
     let q = exp.quantization.force_n;
+    let (searching, reporting) = (budget.search_stop(), budget.report_stop());
     let mut z = z.to_vec();
     if !(q > 0.0) {
         return z;
@@ -58,9 +59,10 @@ pub(crate) fn snap_levels(
             .filter(|&i| i != i_fs && spec.params[i].kind.direction() == d)
             .collect();
         let cost_at = |zz: &[f64]| -> f64 {
-            spec.model(zz).map_or(f64::INFINITY, |model| {
-                sum_sq(&residuals(m, exp, &model, Shots::Breaking(d)))
-            })
+            spec.model(zz)
+                .ok()
+                .and_then(|model| residuals(m, exp, &model, Shots::Breaking(d), &reporting))
+                .map_or(f64::INFINITY, |r| sum_sq(&r))
         };
         let centre = centre_n(q, p.value(z[i_fs]));
         let mut best: Option<(f64, Vec<f64>)> = None;
@@ -86,7 +88,7 @@ pub(crate) fn snap_levels(
                         return None;
                     }
                     let model = spec.model(&embed(zd)).ok()?;
-                    Some(residuals(m, exp, &model, Shots::Breaking(d)))
+                    residuals(m, exp, &model, Shots::Breaking(d), &searching)
                 };
                 let zd0: Vec<f64> = others.iter().map(|&i| zc[i]).collect();
                 let (zd, c_settled, _) = uncertainty::polish(&res, &zd0, SETTLE_ITERATIONS);

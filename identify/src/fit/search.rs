@@ -8,7 +8,7 @@ use std::time::Instant;
 use argmin::core::{CostFunction, Executor, State, TerminationReason, TerminationStatus};
 use argmin::solver::neldermead::NelderMead;
 
-use super::objective::MAX_RESIDUAL;
+use super::objective::{Stop, MAX_RESIDUAL};
 use super::{FitControl, FitProgress, StopReason};
 use crate::friction::Family;
 
@@ -30,7 +30,14 @@ pub(crate) struct Budget<'a> {
     /// What the searches may spend: `max_evaluations` less the reports'
     /// (a family's share of it, for a share).
     pub search_max: u64,
+    /// The time budget's end: the search ends before it, leaving what
+    /// reporting takes (see [`Budget::past_deadline`]), and an evaluation
+    /// still running at it is abandoned.
     pub deadline: Option<Instant>,
+    /// When the fit began, and the evaluations its reports take after the
+    /// search: the pace so far says how long those will take.
+    started: Instant,
+    time_reserve: u64,
     /// Spent on this budget (a share's own; the whole fit's counts every
     /// share's).
     pub evaluations: AtomicU64,
@@ -38,24 +45,33 @@ pub(crate) struct Budget<'a> {
     best: Mutex<f64>,
     /// Whether the cap refused an evaluation the search asked for.
     refused: AtomicBool,
+    /// Whether the time budget ended a search of this budget.
+    timed_out: AtomicBool,
     parent: Option<&'a Budget<'a>>,
 }
 
 impl<'a> Budget<'a> {
+    /// `reserve` evaluations of `max_evaluations` are set aside for the
+    /// reports, of which the search leaves time for `time_reserve` before
+    /// the deadline.
     pub(crate) fn new(
         control: &'a FitControl<'a>,
         max_evaluations: u64,
         reserve: u64,
+        time_reserve: u64,
         deadline: Option<Instant>,
     ) -> Self {
         Budget {
             control,
             search_max: max_evaluations.saturating_sub(reserve),
             deadline,
+            started: Instant::now(),
+            time_reserve,
             evaluations: AtomicU64::new(0),
             iterations: AtomicU64::new(0),
             best: Mutex::new(f64::INFINITY),
             refused: AtomicBool::new(false),
+            timed_out: AtomicBool::new(false),
             parent: None,
         }
     }
@@ -67,10 +83,13 @@ impl<'a> Budget<'a> {
             control: self.control,
             search_max,
             deadline: self.deadline,
+            started: self.started,
+            time_reserve: self.time_reserve,
             evaluations: AtomicU64::new(0),
             iterations: AtomicU64::new(0),
             best: Mutex::new(f64::INFINITY),
             refused: AtomicBool::new(false),
+            timed_out: AtomicBool::new(false),
             parent: Some(self),
         }
     }
@@ -94,21 +113,65 @@ impl<'a> Budget<'a> {
         self.control.cancel.load(Ordering::Relaxed)
     }
 
+    /// What stops one of the search's evaluations part-way: the cancel
+    /// flag and the deadline.
+    pub(crate) fn search_stop(&self) -> Stop<'a> {
+        Stop {
+            cancel: Some(self.control.cancel),
+            deadline: self.deadline,
+        }
+    }
+
+    /// What stops a report's evaluation part-way: the cancel flag only.
+    /// The deadline ends the search; the reserve reports its best point.
+    pub(crate) fn report_stop(&self) -> Stop<'a> {
+        Stop {
+            cancel: Some(self.control.cancel),
+            deadline: None,
+        }
+    }
+
+    /// Whether the time budget ends the search: the time left is what
+    /// the reports' evaluations take at the pace of those so far, so that
+    /// the whole fit, reports included, keeps to it.
     fn past_deadline(&self) -> bool {
-        self.deadline.is_some_and(|d| Instant::now() >= d)
+        let Some(deadline) = self.deadline else {
+            return false;
+        };
+        let now = Instant::now();
+        if now >= deadline {
+            return true;
+        }
+        let root = self.root();
+        let done = root.evaluations.load(Ordering::Relaxed);
+        if done == 0 {
+            return false;
+        }
+        let pace_s = now.duration_since(root.started).as_secs_f64() / done as f64;
+        pace_s * root.time_reserve as f64 >= deadline.duration_since(now).as_secs_f64()
+    }
+
+    /// [`Budget::past_deadline`], remembered where it ends a search.
+    fn out_of_time(&self) -> bool {
+        let late = self.past_deadline();
+        if late {
+            self.timed_out.store(true, Ordering::Relaxed);
+            self.root().timed_out.store(true, Ordering::Relaxed);
+        }
+        late
     }
 
     /// Whether the budget is spent, the time is up or the caller cancelled.
     pub(crate) fn exhausted(&self) -> bool {
         self.cancelled()
             || self.evaluations.load(Ordering::Relaxed) >= self.search_max
-            || self.past_deadline()
+            || self.out_of_time()
     }
 
     /// Takes one evaluation from the search's budget; false (and nothing
     /// taken) when it is spent, the time is up or the caller cancelled.
     pub(crate) fn spend(&self) -> bool {
-        if self.cancelled() || self.past_deadline() {
+        if self.cancelled() || self.out_of_time() {
             return false;
         }
         let n = self.evaluations.fetch_add(1, Ordering::Relaxed);
@@ -133,7 +196,7 @@ impl<'a> Budget<'a> {
 
     /// Why the fit stopped, as far as the budget knows.
     pub(crate) fn reason(&self) -> Option<StopReason> {
-        if self.past_deadline() {
+        if self.timed_out.load(Ordering::Relaxed) {
             Some(StopReason::TimeBudget)
         } else if self.capped() {
             Some(StopReason::MaxEvaluations)
@@ -180,7 +243,8 @@ pub(crate) struct RunResult {
 struct Stopped;
 
 struct Problem<'f, 'b> {
-    cost: &'f (dyn Fn(&[f64]) -> f64 + Sync),
+    /// `None` where the evaluation was stopped part-way.
+    cost: &'f (dyn Fn(&[f64]) -> Option<f64> + Sync),
     budget: &'f Budget<'b>,
     family: Family,
     /// Evaluations of this run; the first `k + 1` build argmin's simplex,
@@ -196,13 +260,17 @@ impl CostFunction for Problem<'_, '_> {
 
     fn cost(&self, z: &Vec<f64>) -> Result<f64, argmin::core::Error> {
         let n = self.local.fetch_add(1, Ordering::Relaxed);
-        if !self.budget.spend() {
+        let c = if self.budget.spend() {
+            (self.cost)(z)
+        } else {
+            None
+        };
+        let Some(c) = c else {
             if n <= self.dims {
                 return Ok(MAX_RESIDUAL * MAX_RESIDUAL);
             }
             return Err(Stopped.into());
-        }
-        let c = (self.cost)(z);
+        };
         let c = if c.is_finite() { c } else { f64::MAX / 4.0 };
         self.budget.count(self.family, c);
         let mut b = self.best.lock().unwrap_or_else(|e| e.into_inner());
@@ -216,7 +284,7 @@ impl CostFunction for Problem<'_, '_> {
 /// Nelder-Mead from `z0` with per-coordinate initial steps `steps`, until
 /// the simplex's costs spread less than `tol` or `max_iters`.
 pub(crate) fn nelder_mead(
-    cost: &(dyn Fn(&[f64]) -> f64 + Sync),
+    cost: &(dyn Fn(&[f64]) -> Option<f64> + Sync),
     family: Family,
     budget: &Budget,
     z0: Vec<f64>,
@@ -285,8 +353,8 @@ mod tests {
             cancel: &cancel,
             progress: &quiet,
         };
-        let rosen = |z: &[f64]| (1.0 - z[0]).powi(2) + 100.0 * (z[1] - z[0] * z[0]).powi(2);
-        let budget = Budget::new(&control, 100_000, 0, None);
+        let rosen = |z: &[f64]| Some((1.0 - z[0]).powi(2) + 100.0 * (z[1] - z[0] * z[0]).powi(2));
+        let budget = Budget::new(&control, 100_000, 0, 0, None);
         let r = nelder_mead(
             &rosen,
             Family::Stiction,
@@ -301,7 +369,7 @@ mod tests {
             "{:?}",
             r.z
         );
-        let small = Budget::new(&control, 30, 0, None);
+        let small = Budget::new(&control, 30, 0, 0, None);
         let r = nelder_mead(
             &rosen,
             Family::Stiction,
@@ -313,5 +381,61 @@ mod tests {
         );
         assert!(small.evaluations.load(Ordering::Relaxed) <= 30);
         assert!(!r.converged && r.cost.is_finite());
+    }
+
+    #[test]
+    fn an_evaluation_stopped_part_way_ends_the_run_with_its_best_point() {
+        let cancel = AtomicBool::new(false);
+        let quiet = |_: &FitProgress| {};
+        let control = FitControl {
+            cancel: &cancel,
+            progress: &quiet,
+        };
+        let calls = AtomicU64::new(0);
+        // The 41st evaluation is stopped part-way, as a deadline or a
+        // cancel inside the simulation would stop it.
+        let bowl = |z: &[f64]| {
+            (calls.fetch_add(1, Ordering::Relaxed) < 40).then(|| z[0] * z[0] + z[1] * z[1])
+        };
+        let budget = Budget::new(&control, 100_000, 0, 0, None);
+        let r = nelder_mead(
+            &bowl,
+            Family::Stiction,
+            &budget,
+            vec![1.0, 1.0],
+            &[0.5, 0.5],
+            1e-12,
+            5000,
+        );
+        assert_eq!(calls.load(Ordering::Relaxed), 41, "no evaluation after it");
+        assert!(!r.converged);
+        assert!(r.cost < 2.0 && r.cost.is_finite(), "{}", r.cost);
+        assert_eq!(r.cost, r.z[0] * r.z[0] + r.z[1] * r.z[1], "its own point");
+    }
+
+    #[test]
+    fn the_search_leaves_the_time_its_reports_take() {
+        let cancel = AtomicBool::new(false);
+        let quiet = |_: &FitProgress| {};
+        let control = FitControl {
+            cancel: &cancel,
+            progress: &quiet,
+        };
+        let hour = Some(Instant::now() + std::time::Duration::from_secs(3600));
+        // Reports that take no evaluations leave the whole hour to the search.
+        let free = Budget::new(&control, 100, 0, 0, hour);
+        assert!(free.spend() && free.spend());
+        assert_eq!(free.reason(), None);
+        // Reports of 10^15 evaluations, at the pace of the first one, take
+        // longer than the hour: the search ends at once, for the clock.
+        let heavy = Budget::new(&control, 100, 0, 1_000_000_000_000_000, hour);
+        std::thread::sleep(std::time::Duration::from_millis(1));
+        assert!(heavy.spend(), "the first evaluation sets the pace");
+        assert!(!heavy.spend() && heavy.exhausted());
+        assert_eq!(heavy.reason(), Some(StopReason::TimeBudget));
+        assert!(!heavy.capped(), "not the evaluation cap");
+        let share = heavy.share(50);
+        assert!(!share.spend(), "its families' shares end too");
+        assert_eq!(share.reason(), Some(StopReason::TimeBudget));
     }
 }

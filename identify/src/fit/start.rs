@@ -9,7 +9,7 @@
 use crate::controller::Experiment;
 use crate::friction::{Direction, Family};
 
-use super::objective::{residuals, sum_sq, Shots};
+use super::objective::{residuals, sum_sq, Shots, Stop};
 use super::params::{Kind, Spec};
 use super::shots::Measured;
 
@@ -101,6 +101,7 @@ pub(crate) fn starts(
     count: usize,
     limit: usize,
     spend: &dyn Fn() -> bool,
+    stop: &Stop,
 ) -> (Vec<Vec<f64>>, u64) {
     let fitted_fs = spec.params.iter().any(|p| matches!(p.kind, Kind::Fs(_)));
     let offsets: &[f64] = if fitted_fs {
@@ -123,23 +124,14 @@ pub(crate) fn starts(
                 return (f64::INFINITY, f64::INFINITY);
             }
             spent += 1;
-            match spec.model(&z) {
-                Ok(model) => (
-                    sum_sq(&residuals(
-                        m,
-                        exp,
-                        &model,
-                        Shots::Breaking(Direction::Positive),
-                    )),
-                    sum_sq(&residuals(
-                        m,
-                        exp,
-                        &model,
-                        Shots::Breaking(Direction::Negative),
-                    )),
-                ),
-                Err(_) => (f64::INFINITY, f64::INFINITY),
-            }
+            let Ok(model) = spec.model(&z) else {
+                return (f64::INFINITY, f64::INFINITY);
+            };
+            let half = |d| {
+                residuals(m, exp, &model, Shots::Breaking(d), stop)
+                    .map_or(f64::INFINITY, |r| sum_sq(&r))
+            };
+            (half(Direction::Positive), half(Direction::Negative))
         })
         .collect();
     let ranked = |pick: fn(&(f64, f64)) -> f64| {

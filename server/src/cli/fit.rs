@@ -46,8 +46,9 @@ pub struct FitArgs {
     /// far, and the fit says so (stop reason max_evaluations).
     #[arg(long, default_value_t = identify::fit::FitOptions::default().max_evaluations)]
     pub max_evaluations: u64,
-    /// Wall-clock budget of the search (s): when it is spent the fit ends
-    /// with the best model so far (stop reason time_budget). Default: none.
+    /// Wall-clock budget of the fit (s): the search ends early enough for
+    /// the best model so far to be reported within it (stop reason
+    /// time_budget; intervals from the Jacobian alone). Default: none.
     #[arg(long, value_name = "SECONDS")]
     pub time_budget: Option<f64>,
     /// Print exactly one JSON document (the fit result of docs/formats.md)
