@@ -125,7 +125,7 @@ impl<'a> Objective<'a> {
         let (fits, readings) = pass(m, self.exp, model, &Assumptions::PHYSICS, stop)?;
         for (shot, f) in m.shots.iter().zip(&fits) {
             buf.clear();
-            shot_residuals(m, shot, f, &mut buf);
+            shot_residuals(m, f, &mut buf);
             let chi2 = sum_sq(&buf);
             let (kind, shift) = match shot.start {
                 ShotStart::Known => (ResidualKind::StartUp, None),

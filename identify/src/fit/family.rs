@@ -23,6 +23,10 @@ use super::{Candidate, FitOptions, Objective, ParamEstimate, StopReason};
 /// A point of the whole cost: `(cost, z, residuals)`.
 type Seen = (f64, Vec<f64>, Vec<f64>);
 
+/// One direction's search: its parameters' indices and their best values,
+/// its iterations, whether its simplex converged, its polishes' evaluations.
+type Found = (Vec<usize>, Vec<f64>, u64, bool, u64);
+
 /// One family's search: grid, Nelder-Mead from the best starts, polish,
 /// intervals. `None` when the caller cancelled it.
 pub(super) fn fit_family(
@@ -80,29 +84,19 @@ pub(super) fn fit_family(
         &spend,
         &searching,
     );
-    let mut z_joint = starts[0].clone();
-    let mut iterations = 0;
-    let mut converged = true;
-    let mut evals_dir = 0;
     let per_direction = share.saturating_sub(scan_evals).max(80) / 2;
-    // A start-up shot is shaped by both curves: a second sweep over the
-    // directions, from where the first left them, settles the coupling.
-    let sweeps = if m.shots.iter().any(|s| s.direction().is_none()) {
-        2
-    } else {
-        1
-    };
-    let plan = (0..sweeps).flat_map(|k| [(k, Direction::Positive), (k, Direction::Negative)]);
-    for (sweep, d) in plan {
+    // One direction's search over its half of the parameters, from `from`,
+    // with the other half held at `base`, after `before` evaluations of
+    // the other searches' polishes.
+    let direction = |d: Direction, base: &[f64], from: &[Vec<f64>], budget: &Budget, before| {
         let idx: Vec<usize> = (0..spec.len())
             .filter(|&i| spec.params[i].kind.direction() == d)
             .collect();
         if idx.is_empty() || m.shots.iter().all(|s| s.direction() != Some(d)) {
-            continue;
+            return None;
         }
-        let base = z_joint.clone();
         let embed = |zd: &[f64]| {
-            let mut z = base.clone();
+            let mut z = base.to_vec();
             for (k, &i) in idx.iter().enumerate() {
                 z[i] = zd[k];
             }
@@ -124,21 +118,20 @@ pub(super) fn fit_family(
                 Err(_) => Some(worst),
             }
         };
+        let mut evals = 0;
         let mut best: Option<(Vec<f64>, f64)> = None;
-        let here = [z_joint.clone()];
-        let from: &[Vec<f64>] = if sweep == 0 { &starts } else { &here };
         for z0 in from {
             if budget.exhausted() {
                 break;
             }
             let zd0: Vec<f64> = idx.iter().map(|&i| z0[i]).collect();
             let (zd, c, e) = uncertainty::polish(&res_d, &zd0, 15);
-            evals_dir += e;
+            evals += e;
             if best.as_ref().is_none_or(|b| c < b.1) {
                 best = Some((zd, c));
             }
         }
-        let Some((zd, c)) = best else { continue };
+        let (zd, c) = best?;
         let steps: Vec<f64> = idx
             .iter()
             .map(|&i| {
@@ -156,10 +149,8 @@ pub(super) fn fit_family(
             zd.clone(),
             &steps,
             options.cost_tolerance,
-            per_direction.saturating_sub(evals_dir / 2).max(40),
+            per_direction.saturating_sub((before + evals) / 2).max(40),
         );
-        iterations += run.iterations;
-        converged &= run.converged;
         let (mut zd, c) = if run.cost < c {
             (run.z, run.cost)
         } else {
@@ -167,12 +158,54 @@ pub(super) fn fit_family(
         };
         if !budget.exhausted() {
             let (zp, cp, e) = uncertainty::polish(&res_d, &zd, 10);
-            evals_dir += e;
+            evals += e;
             if cp < c {
                 zd = zp;
             }
         }
-        z_joint = embed(&zd);
+        Some((idx, zd, run.iterations, run.converged, evals))
+    };
+    let mut z_joint = starts[0].clone();
+    let mut iterations = 0;
+    let mut converged = true;
+    let mut polished = 0;
+    let mut apply = |z_joint: &mut Vec<f64>, found: Option<Found>| {
+        if let Some((idx, zd, its, conv, evals)) = found {
+            for (k, &i) in idx.iter().enumerate() {
+                z_joint[i] = zd[k];
+            }
+            iterations += its;
+            converged &= conv;
+            polished += evals;
+        }
+        polished
+    };
+    if m.shots.iter().any(|s| s.direction().is_none()) {
+        // A start-up shot is shaped by both curves: the directions in turn,
+        // each from where the other left its half, then a second sweep
+        // from there settles the coupling.
+        let plan = (0..2).flat_map(|k| [(k, Direction::Positive), (k, Direction::Negative)]);
+        let mut before = 0;
+        for (sweep, d) in plan {
+            let here = [z_joint.clone()];
+            let from: &[Vec<f64>] = if sweep == 0 { &starts } else { &here };
+            let found = direction(d, &z_joint, from, budget, before);
+            before = apply(&mut z_joint, found);
+        }
+    } else {
+        // Without one, the two halves are apart (the joint polish below
+        // takes up what little a slip that reverses shares): side by side,
+        // each on half of what is left, so that the threads' timing never
+        // decides which of them a cap cuts.
+        let left = budget.remaining();
+        let (plus, minus) = (budget.share(left / 2), budget.share(left - left / 2));
+        let base = z_joint.clone();
+        let (found_plus, found_minus) = rayon::join(
+            || direction(Direction::Positive, &base, &starts, &plus, 0),
+            || direction(Direction::Negative, &base, &starts, &minus, 0),
+        );
+        apply(&mut z_joint, found_plus);
+        apply(&mut z_joint, found_minus);
     }
     // The joint polish, where the budget allows; then the best point seen.
     let _ = res(&z_joint);

@@ -164,6 +164,37 @@ impl Path {
         (x, v)
     }
 
+    /// Position, velocity and acceleration at time `s` after the start:
+    /// the same cubic as [`Path::at`], and its second derivative.
+    #[inline]
+    fn at_with_acceleration(&self, s: f64) -> (f64, f64, f64) {
+        if s <= 0.0 {
+            return (self.x[0], 0.0, 0.0);
+        }
+        let f = s * self.inv_period;
+        let k = f as usize;
+        if k + 1 >= self.x.len() {
+            let last = self.x.len() - 1;
+            return (self.x[last], self.v[last], 0.0);
+        }
+        let h = self.period;
+        let u = f - k as f64;
+        let (x0, x1, v0, v1) = (self.x[k], self.x[k + 1], self.v[k], self.v[k + 1]);
+        let (u2, u3) = (u * u, u * u * u);
+        let x = (2.0 * u3 - 3.0 * u2 + 1.0) * x0
+            + (u3 - 2.0 * u2 + u) * h * v0
+            + (-2.0 * u3 + 3.0 * u2) * x1
+            + (u3 - u2) * h * v1;
+        let v = (6.0 * u2 - 6.0 * u) * self.inv_period * (x0 - x1)
+            + (3.0 * u2 - 4.0 * u + 1.0) * v0
+            + (3.0 * u2 - 2.0 * u) * v1;
+        let a = ((12.0 * u - 6.0) * self.inv_period * (x0 - x1)
+            + (6.0 * u - 4.0) * v0
+            + (6.0 * u - 2.0) * v1)
+            * self.inv_period;
+        (x, v, a)
+    }
+
     /// First time the path crosses `level` going `dir`.
     fn crossing(&self, level: f64, dir: f64) -> Option<f64> {
         self.x.windows(2).enumerate().find_map(|(k, w)| {
@@ -354,40 +385,60 @@ fn tau_bounds(m: &Measured, shot: &Shot) -> (f64, f64) {
 }
 
 /// Sum of squares (m²) of the shot's misfit with its breakaway at `tau`,
-/// and the Gauss-Newton terms `Σ r v`, `Σ v²` of the slide.
+/// and the terms of the slide: `Σ r v` and `Σ (v² - r a)` (half the first
+/// and second derivatives of the sum in `tau`), and `Σ v²` (Gauss-Newton's
+/// stand-in for the second, where that is not positive).
 ///
 /// Only the samples the simulated slip moves through are interpolated: the
 /// window's stick before it and its rest after it (most of the window) are
 /// constants, which add to the sum of squares and to neither slope.
+///
+/// Each sample's misfit (m) goes to `r`, one per sample of the shot: the
+/// alignment keeps those of the slide it settles on as the residuals.
 #[inline]
-fn misfit(m: &Measured, shot: &Shot, path: &Path, tau: f64) -> (f64, f64, f64) {
+fn misfit(m: &Measured, shot: &Shot, path: &Path, tau: f64, r: &mut [f64]) -> (f64, f64, f64) {
+    let (sse, g, newton, gauss) = misfit_terms(m, shot, path, tau, r);
+    (sse, g, if newton > 0.0 { newton } else { gauss })
+}
+
+#[inline]
+fn misfit_terms(
+    m: &Measured,
+    shot: &Shot,
+    path: &Path,
+    tau: f64,
+    r: &mut [f64],
+) -> (f64, f64, f64, f64) {
     let t = &m.t[shot.first..shot.last];
     let x = &m.x[shot.first..shot.last];
     let a = t.partition_point(|&ti| ti - tau <= path.still_to_s);
     let c = a + t[a..].partition_point(|&ti| ti - tau < path.rest_from_s);
     let (x0, xr) = (path.x[0], path.rest_x_m());
     let mut sse = 0.0;
-    for &xi in &x[..a] {
-        let r = xi - x0;
-        sse += r * r;
+    for (ri, &xi) in r[..a].iter_mut().zip(&x[..a]) {
+        *ri = xi - x0;
+        sse += *ri * *ri;
     }
-    for &xi in &x[c..] {
-        let r = xi - xr;
-        sse += r * r;
+    for (ri, &xi) in r[c..].iter_mut().zip(&x[c..]) {
+        *ri = xi - xr;
+        sse += *ri * *ri;
     }
-    let (mut g, mut h) = (0.0, 0.0);
-    for (&ti, &xi) in t[a..c].iter().zip(&x[a..c]) {
-        let (xs, vs) = path.at(ti - tau);
-        let r = xi - xs;
-        sse += r * r;
-        g += r * vs;
+    let (mut g, mut h, mut ra) = (0.0, 0.0, 0.0);
+    for ((ri, &ti), &xi) in r[a..c].iter_mut().zip(&t[a..c]).zip(&x[a..c]) {
+        let (xs, vs, acc) = path.at_with_acceleration(ti - tau);
+        let e = xi - xs;
+        *ri = e;
+        sse += e * e;
+        g += e * vs;
         h += vs * vs;
+        ra += e * acc;
     }
-    (sse, g, h)
+    (sse, g, h - ra, h)
 }
 
-/// The slide that fits the shot best.
-pub(crate) fn align(m: &Measured, shot: &Shot, path: &Path) -> f64 {
+/// The slide that fits the shot best, and each sample's misfit there (m)
+/// in `best`.
+pub(crate) fn align(m: &Measured, shot: &Shot, path: &Path, best: &mut Vec<f64>) -> f64 {
     let (lo, hi) = tau_bounds(m, shot);
     let tau0 = match shot.start {
         ShotStart::Known => 0.0,
@@ -401,7 +452,11 @@ pub(crate) fn align(m: &Measured, shot: &Shot, path: &Path) -> f64 {
         }
     };
     let mut tau = tau0.clamp(lo, hi);
-    let (mut sse, mut g, mut h) = misfit(m, shot, path, tau);
+    let n = shot.last - shot.first;
+    best.clear();
+    best.resize(n, 0.0);
+    let mut trial = vec![0.0; n];
+    let (mut sse, mut g, mut h) = misfit(m, shot, path, tau, best);
     for _ in 0..8 {
         if h <= 0.0 {
             break;
@@ -416,10 +471,11 @@ pub(crate) fn align(m: &Measured, shot: &Shot, path: &Path) -> f64 {
         let mut accepted = false;
         for _ in 0..4 {
             let next = (tau + step).clamp(lo, hi);
-            let (s2, g2, h2) = misfit(m, shot, path, next);
+            let (s2, g2, h2) = misfit(m, shot, path, next, &mut trial);
             if s2 <= sse {
                 let moved = (next - tau).abs();
                 (tau, sse, g, h) = (next, s2, g2, h2);
+                std::mem::swap(best, &mut trial);
                 accepted = moved > 1e-7;
                 break;
             }
@@ -443,6 +499,8 @@ fn horizon_s(m: &Measured, shot: &Shot) -> f64 {
 pub(crate) struct ShotFit {
     pub tau_s: f64,
     pub path: Path,
+    /// Each logged sample of the shot less the aligned path there (m).
+    pub misfit_m: Vec<f64>,
 }
 
 pub(crate) fn fit_shot(
@@ -459,17 +517,23 @@ pub(crate) fn fit_shot(
         .map_or(0.0, |r| r.bias_n);
     let horizon = horizon_s(m, shot);
     let path = simulate_shot(model, exp, shot, horizon, kick, assume, &m.noise, stop)?;
-    let tau_s = align(m, shot, &path);
-    Some(ShotFit { tau_s, path })
+    let mut misfit_m = Vec::new();
+    let tau_s = align(m, shot, &path, &mut misfit_m);
+    Some(ShotFit {
+        tau_s,
+        path,
+        misfit_m,
+    })
 }
 
 /// Pushes the shot's residuals (in standard errors).
-pub(crate) fn shot_residuals(m: &Measured, shot: &Shot, f: &ShotFit, out: &mut Vec<f64>) {
+pub(crate) fn shot_residuals(m: &Measured, f: &ShotFit, out: &mut Vec<f64>) {
     let inv = 1.0 / m.sigma_x_m;
-    for i in shot.first..shot.last {
-        let r = (m.x[i] - f.path.at(m.t[i] - f.tau_s).0) * inv;
-        out.push(r.clamp(-MAX_RESIDUAL, MAX_RESIDUAL));
-    }
+    out.extend(
+        f.misfit_m
+            .iter()
+            .map(|r| (r * inv).clamp(-MAX_RESIDUAL, MAX_RESIDUAL)),
+    );
 }
 
 /// Per direction: the sum of (logged force at the aligned breakaway minus
@@ -544,7 +608,7 @@ pub(crate) fn residuals_assuming(
     let mut sums: ReadingSums = [(0.0, 0); 2];
     for shot in m.shots.iter().filter(|s| takes(which, s)) {
         let f = fit_shot(m, exp, model, shot, assume, stop)?;
-        shot_residuals(m, shot, &f, &mut out);
+        shot_residuals(m, &f, &mut out);
         add_reading(&mut sums, m, exp, model, shot, f.tau_s, assume);
     }
     for d in [Direction::Positive, Direction::Negative] {

@@ -77,7 +77,9 @@ impl<'a> Budget<'a> {
     }
 
     /// A share of `search_max` evaluations of this budget, a hard cap of
-    /// its own: what one family may spend whatever the others do.
+    /// its own: what one family (or one direction of a family's search)
+    /// may spend whatever the others do. What a share spends counts in
+    /// every budget above it.
     pub(crate) fn share(&'a self, search_max: u64) -> Budget<'a> {
         Budget {
             control: self.control,
@@ -94,9 +96,20 @@ impl<'a> Budget<'a> {
         }
     }
 
+    /// This budget and those it is a share of, up to the whole fit's.
+    fn lineage(&self) -> impl Iterator<Item = &Budget<'a>> {
+        std::iter::successors(Some(self), |b| b.parent)
+    }
+
     /// The whole fit's budget, which progress reports.
     fn root(&self) -> &Budget<'a> {
-        self.parent.unwrap_or(self)
+        self.lineage().last().unwrap_or(self)
+    }
+
+    /// What this budget's searches may still spend.
+    pub(crate) fn remaining(&self) -> u64 {
+        self.search_max
+            .saturating_sub(self.evaluations.load(Ordering::Relaxed))
     }
 
     /// Whether this budget's cap cut the search: it refused an evaluation.
@@ -155,8 +168,9 @@ impl<'a> Budget<'a> {
     fn out_of_time(&self) -> bool {
         let late = self.past_deadline();
         if late {
-            self.timed_out.store(true, Ordering::Relaxed);
-            self.root().timed_out.store(true, Ordering::Relaxed);
+            for b in self.lineage() {
+                b.timed_out.store(true, Ordering::Relaxed);
+            }
         }
         late
     }
@@ -177,20 +191,21 @@ impl<'a> Budget<'a> {
         let n = self.evaluations.fetch_add(1, Ordering::Relaxed);
         if n >= self.search_max {
             self.evaluations.fetch_sub(1, Ordering::Relaxed);
-            self.refused.store(true, Ordering::Relaxed);
+            for b in self.lineage() {
+                b.refused.store(true, Ordering::Relaxed);
+            }
             return false;
         }
-        if let Some(p) = self.parent {
-            p.evaluations.fetch_add(1, Ordering::Relaxed);
+        for b in self.lineage().skip(1) {
+            b.evaluations.fetch_add(1, Ordering::Relaxed);
         }
         true
     }
 
     /// Counts `n` evaluations of a report, which the reserve covers.
     pub(crate) fn report(&self, n: u64) {
-        self.evaluations.fetch_add(n, Ordering::Relaxed);
-        if let Some(p) = self.parent {
-            p.evaluations.fetch_add(n, Ordering::Relaxed);
+        for b in self.lineage() {
+            b.evaluations.fetch_add(n, Ordering::Relaxed);
         }
     }
 
