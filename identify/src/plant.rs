@@ -417,3 +417,68 @@ impl Plant {
         (w, x, rem, false)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Without viscosity the exponential slip has a closed form: with
+    /// `y = e^(w/v0)`, `m dw/dt = B - dF e^(-w/v0)` (`B = u - (f0 - dF)`)
+    /// is `v0 m dy/dt = B y - dF`, linear in `y`.
+    #[test]
+    fn a_stiff_exponential_slip_follows_its_closed_form() {
+        let (f0, df, v0, m, u) = (1.6, 0.8, 1e-3, 0.8, 1.7);
+        let model =
+            FrictionModel::exponential(f0, -f0, df, -df, v0, -v0, 0.0, 0.0, 0.0).expect("valid");
+        let period = 0.005;
+        let plant = Plant::new(&model, m, period);
+        let b = u - (f0 - df);
+        let lambda = b / (v0 * m);
+        let w_exact = |t: f64| v0 * (df / b + (1.0 - df / b) * (lambda * t).exp()).ln();
+        // Its position by Simpson's rule on the exact speed.
+        let x_exact = |t: f64| {
+            let n = 20_000;
+            let h = t / n as f64;
+            let sum: f64 = (0..=n)
+                .map(|i| {
+                    let c = if i == 0 || i == n {
+                        1.0
+                    } else if i % 2 == 1 {
+                        4.0
+                    } else {
+                        2.0
+                    };
+                    c * w_exact(i as f64 * h)
+                })
+                .sum();
+            sum * h / 3.0
+        };
+        let mut s = PlantState {
+            x_m: 0.0,
+            v_mps: 0.0,
+            mode: Mode::Slip(Direction::Positive),
+        };
+        for k in 1..=4 {
+            plant.advance(&mut s, u, period, &mut |_| {});
+            let t = k as f64 * period;
+            // The drop is crossed in the first two periods, where the
+            // curve's Lipschitz constant is near dF/(v0 m) = 1000/s: some 70
+            // RK4 steps of h L <= 0.15, each off by about (h L)^5 / 120 =
+            // 6e-7 of the speed. After it the steps lengthen to the period
+            // and the error stops growing. It must stay far below what the
+            // rig can see: a thousandth of v0 in speed, a ten-thousandth of
+            // a 0.25 mm position quantum.
+            let (w, x) = (w_exact(t), x_exact(t));
+            assert!(
+                (s.v_mps - w).abs() <= 1e-3 * v0,
+                "t {t}: v {} against {w}",
+                s.v_mps
+            );
+            assert!(
+                (s.x_m - x).abs() <= 2.5e-8,
+                "t {t}: x {} against {x}",
+                s.x_m
+            );
+        }
+    }
+}
