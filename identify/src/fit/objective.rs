@@ -141,31 +141,12 @@ impl Path {
     /// on a linear curve without viscosity, and within micrometres with it).
     #[inline]
     pub(crate) fn at(&self, s: f64) -> (f64, f64) {
-        if s <= 0.0 {
-            return (self.x[0], 0.0);
-        }
-        let f = s * self.inv_period;
-        let k = f as usize;
-        if k + 1 >= self.x.len() {
-            let last = self.x.len() - 1;
-            return (self.x[last], self.v[last]);
-        }
-        let h = self.period;
-        let u = f - k as f64;
-        let (x0, x1, v0, v1) = (self.x[k], self.x[k + 1], self.v[k], self.v[k + 1]);
-        let (u2, u3) = (u * u, u * u * u);
-        let x = (2.0 * u3 - 3.0 * u2 + 1.0) * x0
-            + (u3 - 2.0 * u2 + u) * h * v0
-            + (-2.0 * u3 + 3.0 * u2) * x1
-            + (u3 - u2) * h * v1;
-        let v = (6.0 * u2 - 6.0 * u) * self.inv_period * (x0 - x1)
-            + (3.0 * u2 - 4.0 * u + 1.0) * v0
-            + (3.0 * u2 - 2.0 * u) * v1;
+        let (x, v, _) = self.at_with_acceleration(s);
         (x, v)
     }
 
-    /// Position, velocity and acceleration at time `s` after the start:
-    /// the same cubic as [`Path::at`], and its second derivative.
+    /// [`Path::at`] and the acceleration there: the cubic's second
+    /// derivative.
     #[inline]
     fn at_with_acceleration(&self, s: f64) -> (f64, f64, f64) {
         if s <= 0.0 {
@@ -680,11 +661,9 @@ mod tests {
         assert!(down < -1.439 && down >= -1.439 - q - 1e-12, "{down}");
     }
 
-    #[test]
-    fn a_shot_breaks_away_at_once_and_comes_to_rest() {
-        let exp = Experiment::table_4_10().with_initial_state(None).unwrap();
-        let m = FrictionModel::stiction(1.744, -1.439, 1.2, -1.0, 2.0, 3.0, 0.0).unwrap();
-        let shot = Shot {
+    /// A slip towards +x from rest at -5 mm.
+    fn breakaway_shot() -> Shot {
+        Shot {
             start: ShotStart::Breakaway {
                 x_m: -0.005,
                 direction: Direction::Positive,
@@ -699,7 +678,14 @@ mod tests {
             force_ramp: None,
             force_noise_n: 0.0,
             force_noise_robust_n: 0.0,
-        };
+        }
+    }
+
+    #[test]
+    fn a_shot_breaks_away_at_once_and_comes_to_rest() {
+        let exp = Experiment::table_4_10().with_initial_state(None).unwrap();
+        let m = FrictionModel::stiction(1.744, -1.439, 1.2, -1.0, 2.0, 3.0, 0.0).unwrap();
+        let shot = breakaway_shot();
         let p = simulate_shot(
             &m,
             &exp,
@@ -723,22 +709,7 @@ mod tests {
     fn a_shot_stops_part_way_when_its_stop_says_so() {
         let exp = Experiment::table_4_10().with_initial_state(None).unwrap();
         let m = FrictionModel::stiction(1.744, -1.439, 1.2, -1.0, 2.0, 3.0, 0.0).unwrap();
-        let shot = Shot {
-            start: ShotStart::Breakaway {
-                x_m: -0.005,
-                direction: Direction::Positive,
-                entered_from: Some(Direction::Negative),
-            },
-            first: 0,
-            last: 2,
-            mid_t_s: 0.1,
-            mid_x_m: 0.0,
-            rest_x_m: 0.005,
-            departure_s: 0.0,
-            force_ramp: None,
-            force_noise_n: 0.0,
-            force_noise_robust_n: 0.0,
-        };
+        let shot = breakaway_shot();
         let run = |horizon_s: f64, stop: &Stop| {
             simulate_shot(
                 &m,
@@ -772,5 +743,61 @@ mod tests {
             deadline: Some(Instant::now() + std::time::Duration::from_millis(1)),
         };
         assert!(run(1e5, &soon).is_none(), "stopped part-way");
+    }
+
+    #[test]
+    fn the_alignment_finds_the_slide_of_a_shifted_log() {
+        let exp = Experiment::table_4_10().with_initial_state(None).unwrap();
+        let model = FrictionModel::stiction(1.744, -1.439, 1.2, -1.0, 2.0, 3.0, 0.0).unwrap();
+        let mut shot = breakaway_shot();
+        let run = |shot: &Shot| {
+            simulate_shot(
+                &model,
+                &exp,
+                shot,
+                3.0,
+                0.0,
+                &Assumptions::NONE,
+                &ControllerNoise::default(),
+                &Stop::NEVER,
+            )
+            .expect("nothing stops it")
+        };
+        let path = run(&shot);
+        // The cubic's acceleration is its velocity's slope.
+        for s in [0.0123, 0.0371, 0.1004] {
+            let (_, _, a) = path.at_with_acceleration(s);
+            let e = 1e-7;
+            let slope = (path.at(s + e).1 - path.at(s - e).1) / (2.0 * e);
+            assert!(
+                (a - slope).abs() <= 1e-6 * a.abs().max(1e-3),
+                "{s}: {a} {slope}"
+            );
+        }
+        // A log of that path at 100 Hz, its breakaway 23.7 ms after the
+        // window opens: the slide found is that, and the misfit nothing.
+        let tau = 0.0237;
+        let t: Vec<f64> = (0..300).map(|i| i as f64 * 0.01).collect();
+        let x: Vec<f64> = t.iter().map(|&ti| path.at(ti - tau).0).collect();
+        let mid_x = 0.5 * (path.x[0] + path.rest_x_m());
+        let k = x.iter().position(|&xi| xi >= mid_x).expect("it crosses");
+        shot.last = t.len();
+        shot.mid_x_m = mid_x;
+        shot.mid_t_s = t[k];
+        shot.rest_x_m = path.rest_x_m();
+        let m = Measured {
+            t,
+            x,
+            sigma_x_m: 1e-4,
+            shots: vec![shot],
+            readings: [None, None],
+            noise: ControllerNoise::default(),
+        };
+        let mut misfit_m = Vec::new();
+        let found = align(&m, &m.shots[0], &path, &mut misfit_m);
+        assert!((found - tau).abs() < 1e-6, "slide {found} against {tau}");
+        assert_eq!(misfit_m.len(), 300);
+        let worst = misfit_m.iter().fold(0.0f64, |w, r| w.max(r.abs()));
+        assert!(worst < 1e-8, "misfit up to {worst} m");
     }
 }
