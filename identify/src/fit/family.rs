@@ -88,13 +88,19 @@ pub(super) fn fit_family(
     // One direction's search over its half of the parameters, from `from`,
     // with the other half held at `base`, after `before` evaluations of
     // the other searches' polishes.
-    let direction = |d: Direction, base: &[f64], from: &[Vec<f64>], budget: &Budget, before| {
-        let idx: Vec<usize> = (0..spec.len())
+    let own = |d: Direction| -> Vec<usize> {
+        (0..spec.len())
             .filter(|&i| spec.params[i].kind.direction() == d)
-            .collect();
-        if idx.is_empty() || m.shots.iter().all(|s| s.direction() != Some(d)) {
+            .collect()
+    };
+    // Whether a direction has parameters to search and slips to shape them.
+    let searched =
+        |d: Direction| !own(d).is_empty() && m.shots.iter().any(|s| s.direction() == Some(d));
+    let direction = |d: Direction, base: &[f64], from: &[Vec<f64>], budget: &Budget, before| {
+        if !searched(d) {
             return None;
         }
+        let idx = own(d);
         let embed = |zd: &[f64]| {
             let mut z = base.to_vec();
             for (k, &i) in idx.iter().enumerate() {
@@ -180,11 +186,18 @@ pub(super) fn fit_family(
         }
         polished
     };
-    if m.shots.iter().any(|s| s.direction().is_none()) {
+    let both = searched(Direction::Positive) && searched(Direction::Negative);
+    if m.shots.iter().any(|s| s.direction().is_none()) || !both {
         // A start-up shot is shaped by both curves: the directions in turn,
         // each from where the other left its half, then a second sweep
-        // from there settles the coupling.
-        let plan = (0..2).flat_map(|k| [(k, Direction::Positive), (k, Direction::Negative)]);
+        // from there settles the coupling. (With one direction to search,
+        // the turns are that one's alone.)
+        let sweeps = if m.shots.iter().any(|s| s.direction().is_none()) {
+            2
+        } else {
+            1
+        };
+        let plan = (0..sweeps).flat_map(|k| [(k, Direction::Positive), (k, Direction::Negative)]);
         let mut before = 0;
         for (sweep, d) in plan {
             let here = [z_joint.clone()];
