@@ -5,7 +5,7 @@
 //! case issue 8's speed goal names: about 1 s a whole fit).
 use criterion::{criterion_group, criterion_main, Criterion};
 use identify::controller::*;
-use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, FitProgress, Objective};
+use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, Objective};
 use identify::friction::FrictionModel;
 use identify::synthetic::{rig_trace, LoggerOptions};
 use identify::trace::Trace;
@@ -58,16 +58,12 @@ fn val_01() -> (Trace, Experiment) {
 
 fn auto_fit(trace: &Trace, exp: &Experiment) -> f64 {
     let cancel = AtomicBool::new(false);
-    let quiet = |_: &FitProgress| {};
     let opts = FitOptions {
         family: FamilyChoice::Auto,
         seed: 1,
         ..FitOptions::default()
     };
-    let control = FitControl {
-        cancel: &cancel,
-        progress: &quiet,
-    };
+    let control = FitControl::cancelled_by(&cancel);
     fit(trace, exp, &opts, &control).unwrap().cost
 }
 

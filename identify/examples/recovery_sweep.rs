@@ -16,9 +16,7 @@
 use std::sync::atomic::AtomicBool;
 
 use identify::controller::Experiment;
-use identify::fit::{
-    fit, FamilyChoice, FitControl, FitOptions, FitProgress, Objective, StaticLevels,
-};
+use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, Objective, StaticLevels};
 use identify::friction::{Direction, FrictionModel};
 use identify::simulate::{simulate, Record, SimOptions};
 use identify::synthetic::{rig_trace, LoggerOptions};
@@ -89,11 +87,7 @@ fn main() {
             ..FitOptions::default()
         };
         let cancel = AtomicBool::new(false);
-        let quiet = |_: &FitProgress| {};
-        let control = FitControl {
-            cancel: &cancel,
-            progress: &quiet,
-        };
+        let control = FitControl::cancelled_by(&cancel);
         let rep = match fit(&trace, &exp_fit, &options, &control) {
             Ok(r) => r,
             Err(e) => {

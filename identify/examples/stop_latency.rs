@@ -14,7 +14,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use identify::controller::Experiment;
-use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, FitProgress, Objective};
+use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, Objective};
 use identify::friction::{Family, FrictionModel};
 use identify::synthetic::{rig_trace, LoggerOptions};
 
@@ -49,13 +49,8 @@ fn main() {
         family: FamilyChoice::One(Family::Stiction),
         ..FitOptions::default()
     };
-    let quiet = |_: &FitProgress| {};
-
     let cancel = AtomicBool::new(false);
-    let control = FitControl {
-        cancel: &cancel,
-        progress: &quiet,
-    };
+    let control = FitControl::cancelled_by(&cancel);
     let (outcome, latency) = std::thread::scope(|s| {
         let canceller = s.spawn(|| {
             std::thread::sleep(Duration::from_secs_f64(after_s));
@@ -76,10 +71,7 @@ fn main() {
     );
 
     let cancel = AtomicBool::new(false);
-    let control = FitControl {
-        cancel: &cancel,
-        progress: &quiet,
-    };
+    let control = FitControl::cancelled_by(&cancel);
     let t0 = Instant::now();
     let deadline = t0 + Duration::from_secs_f64(after_s);
     let r = fit(

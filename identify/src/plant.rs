@@ -121,11 +121,17 @@ impl Curve {
         if self.linear {
             self.f0 + self.b * w
         } else {
-            // `(f0 - dF) + dF e^(-w/v0)` rather than `f0 + dF expm1(-w/v0)`:
-            // the same to a rounding of f0, and `exp` is about half the cost
-            // of `expm1` in the simulator's hottest loop.
-            (self.f0 - self.df) + self.df * (-w / self.v0).exp() + self.b * w
+            self.force_decayed(w, (-w / self.v0).exp())
         }
+    }
+
+    /// The exponential curve's force at `w` given its decay `e^(-w/v0)`:
+    /// `(f0 - dF) + dF e^(-w/v0)` rather than `f0 + dF expm1(-w/v0)`, the
+    /// same to a rounding of f0, and `exp` is about half the cost of
+    /// `expm1` in the simulator's hottest loop.
+    #[inline]
+    fn force_decayed(&self, w: f64, decay: f64) -> f64 {
+        (self.f0 - self.df) + self.df * decay + self.b * w
     }
 }
 
@@ -381,11 +387,10 @@ impl Plant {
                     return (w1, x1, rem, false);
                 }
             }
-            // One exponential for the step's size and its first stage: the
-            // same terms, in the same order, as `Curve::force`.
+            // One exponential for the step's size and its first stage.
             let decay = (-w / c.v0).exp();
             let lip = (c.b + c.df / c.v0 * decay) * self.inv_m;
-            let k1 = (up - ((c.f0 - c.df) + c.df * decay + c.b * w)) * self.inv_m;
+            let k1 = (up - c.force_decayed(w, decay)) * self.inv_m;
             let max_h = 0.15 / lip.max(1e-300);
             // Equal steps over what is left rather than one short last step.
             let hs = left / (left / max_h).ceil().max(1.0);

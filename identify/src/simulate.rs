@@ -935,11 +935,13 @@ mod tests {
                 if k % 7 == 0 && sim.stays_stuck_for(n) {
                     said += 1;
                     let mut probe = sim.clone();
-                    let x0 = probe.state().x_m;
-                    for _ in 0..n {
+                    let held = *probe.state();
+                    let moved = (0..n).any(|_| {
                         probe.step(&mut |_| {});
-                    }
-                    if probe.state().x_m != x0 {
+                        let s = probe.state();
+                        s.x_m != held.x_m || s.v_mps != held.v_mps
+                    });
+                    if moved {
                         held_then_broke += 1;
                     }
                 }

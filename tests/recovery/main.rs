@@ -13,7 +13,7 @@ use std::sync::atomic::AtomicBool;
 use std::sync::OnceLock;
 
 use identify::controller::*;
-use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, FitProgress, StaticLevels};
+use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, StaticLevels};
 use identify::friction::{Direction, Family, FrictionModel};
 use identify::simulate::{simulate, Record, SimOptions};
 use identify::synthetic::{rig_trace, LoggerOptions};
@@ -84,23 +84,13 @@ fn recover(
     let skip = if start_on_cycle { 30.0 } else { 0.0 };
     let (tr, exp_fit) = rig_log(&truth, log_hz, start_on_cycle);
     let cancel = AtomicBool::new(false);
-    let quiet = |_: &FitProgress| {};
     let opts = FitOptions {
         family: FamilyChoice::Auto,
         static_levels: levels,
         seed: 3,
         ..FitOptions::default()
     };
-    let rep = fit(
-        &tr,
-        &exp_fit,
-        &opts,
-        &FitControl {
-            cancel: &cancel,
-            progress: &quiet,
-        },
-    )
-    .unwrap();
+    let rep = fit(&tr, &exp_fit, &opts, &FitControl::cancelled_by(&cancel)).unwrap();
     let (vp, vm) = speeds_reached(&truth, &exp, skip);
     let (rp, rm) = curve_rms_frac(&truth, &rep.model, vp, vm);
     eprintln!(
@@ -318,7 +308,7 @@ fn exponential_on_the_cycle_at_8_hz() {
 }
 
 #[test]
-#[ignore = "the cost prefers a wrong drop on this synthetic trace: slip_minus.df_n [-0.256, -0.071] called identifiable misses -0.3 (the cost is now smooth, the quantizers dithered, so this is a bias of the cost, not the roughness that narrowed the intervals: the noise's kicks at breakaway, modelled by shots::first_passage_bias_n, are the suspect; issue 8 open)"]
+#[ignore = "the cost prefers a wrong drop on this synthetic trace: slip_minus.df_n [-0.256, -0.071] called identifiable misses -0.3. A bias of the cost, not of the noise model: a noise-free twin fitted with hard quantizers shows it too (truth chi2 3540 against the fit's 3063), where the truth's misfit is the log's quantization error alone, which the cost takes for white noise (issue 8 open)"]
 fn exponential_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
     assert_intervals_cover(&exponential(), &exponential_100_hz_fitted().0);
 }

@@ -205,7 +205,7 @@ fn noise_adds_no_stick_to_a_creeping_tail() {
 /// decide which of them stops where.
 #[test]
 fn an_auto_fit_cut_by_its_budget_is_the_same_every_run() {
-    use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, FitProgress, StopReason};
+    use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, StopReason};
     use std::sync::atomic::AtomicBool;
     let truth = FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0).unwrap();
     let log = LoggerOptions {
@@ -224,11 +224,7 @@ fn an_auto_fit_cut_by_its_budget_is_the_same_every_run() {
         ..FitOptions::default()
     };
     let cancel = AtomicBool::new(false);
-    let quiet = |_: &FitProgress| {};
-    let control = FitControl {
-        cancel: &cancel,
-        progress: &quiet,
-    };
+    let control = FitControl::cancelled_by(&cancel);
     let first = fit(&trace, &exp, &opts, &control).unwrap();
     assert_eq!(
         first.stop_reason,

@@ -157,11 +157,23 @@ pub struct FitProgress {
     pub best_cost: f64,
 }
 
-/// How the caller steers a running fit: a cancellation flag polled by every
-/// cost evaluation, and a progress callback (called from worker threads).
+/// How the caller steers a running fit: a cancellation flag polled within
+/// every cost evaluation, and a progress callback (called from worker
+/// threads).
 pub struct FitControl<'a> {
     pub cancel: &'a AtomicBool,
     pub progress: &'a (dyn Fn(&FitProgress) + Sync),
+}
+
+impl<'a> FitControl<'a> {
+    /// A fit steered by `cancel` alone, its progress unreported.
+    pub fn cancelled_by(cancel: &'a AtomicBool) -> Self {
+        fn unreported(_: &FitProgress) {}
+        FitControl {
+            cancel,
+            progress: &unreported,
+        }
+    }
 }
 
 /// Why the search stopped.
@@ -567,7 +579,7 @@ pub fn fit(
     }
     // Past the deadline the walk, most of the reports' evaluations, would
     // run that far over the time budget.
-    let late = budget.reason() == Some(StopReason::TimeBudget);
+    let late = stop_reason_searched == Some(StopReason::TimeBudget);
     if walk && late {
         notes.push("intervals from the Jacobian alone: the time budget ran out before they could be walked out along their valleys".into());
     }

@@ -26,7 +26,7 @@ pub(crate) const MAX_RESIDUAL: f64 = 1e3;
 /// a search's evaluations, the fit's deadline. One evaluation of a long
 /// trace simulates millions of controller periods, so the shot loop asks
 /// every [`POLL_PERIODS`] periods, not only between evaluations.
-#[derive(Clone, Copy, Default)]
+#[derive(Clone, Copy)]
 pub(crate) struct Stop<'a> {
     pub cancel: Option<&'a AtomicBool>,
     pub deadline: Option<Instant>,
@@ -367,8 +367,8 @@ fn tau_bounds(m: &Measured, shot: &Shot) -> (f64, f64) {
 
 /// Sum of squares (m²) of the shot's misfit with its breakaway at `tau`,
 /// and the terms of the slide: `Σ r v` and `Σ (v² - r a)` (half the first
-/// and second derivatives of the sum in `tau`), and `Σ v²` (Gauss-Newton's
-/// stand-in for the second, where that is not positive).
+/// and second derivatives of the sum in `tau`), the second replaced by
+/// Gauss-Newton's `Σ v²` where it is not positive.
 ///
 /// Only the samples the simulated slip moves through are interpolated: the
 /// window's stick before it and its rest after it (most of the window) are
@@ -378,18 +378,6 @@ fn tau_bounds(m: &Measured, shot: &Shot) -> (f64, f64) {
 /// alignment keeps those of the slide it settles on as the residuals.
 #[inline]
 fn misfit(m: &Measured, shot: &Shot, path: &Path, tau: f64, r: &mut [f64]) -> (f64, f64, f64) {
-    let (sse, g, newton, gauss) = misfit_terms(m, shot, path, tau, r);
-    (sse, g, if newton > 0.0 { newton } else { gauss })
-}
-
-#[inline]
-fn misfit_terms(
-    m: &Measured,
-    shot: &Shot,
-    path: &Path,
-    tau: f64,
-    r: &mut [f64],
-) -> (f64, f64, f64, f64) {
     let t = &m.t[shot.first..shot.last];
     let x = &m.x[shot.first..shot.last];
     let a = t.partition_point(|&ti| ti - tau <= path.still_to_s);
@@ -414,12 +402,11 @@ fn misfit_terms(
         h += vs * vs;
         ra += e * acc;
     }
-    (sse, g, h - ra, h)
+    (sse, g, if h - ra > 0.0 { h - ra } else { h })
 }
 
-/// The slide that fits the shot best, and each sample's misfit there (m)
-/// in `best`.
-pub(crate) fn align(m: &Measured, shot: &Shot, path: &Path, best: &mut Vec<f64>) -> f64 {
+/// The slide that fits the shot best, and each sample's misfit there (m).
+pub(crate) fn align(m: &Measured, shot: &Shot, path: &Path) -> (f64, Vec<f64>) {
     let (lo, hi) = tau_bounds(m, shot);
     let tau0 = match shot.start {
         ShotStart::Known => 0.0,
@@ -434,10 +421,8 @@ pub(crate) fn align(m: &Measured, shot: &Shot, path: &Path, best: &mut Vec<f64>)
     };
     let mut tau = tau0.clamp(lo, hi);
     let n = shot.last - shot.first;
-    best.clear();
-    best.resize(n, 0.0);
-    let mut trial = vec![0.0; n];
-    let (mut sse, mut g, mut h) = misfit(m, shot, path, tau, best);
+    let (mut best, mut trial) = (vec![0.0; n], vec![0.0; n]);
+    let (mut sse, mut g, mut h) = misfit(m, shot, path, tau, &mut best);
     for _ in 0..8 {
         if h <= 0.0 {
             break;
@@ -456,7 +441,7 @@ pub(crate) fn align(m: &Measured, shot: &Shot, path: &Path, best: &mut Vec<f64>)
             if s2 <= sse {
                 let moved = (next - tau).abs();
                 (tau, sse, g, h) = (next, s2, g2, h2);
-                std::mem::swap(best, &mut trial);
+                std::mem::swap(&mut best, &mut trial);
                 accepted = moved > 1e-7;
                 break;
             }
@@ -466,7 +451,7 @@ pub(crate) fn align(m: &Measured, shot: &Shot, path: &Path, best: &mut Vec<f64>)
             break;
         }
     }
-    tau
+    (tau, best)
 }
 
 /// Horizon a shot's simulation must cover: the window's end seen from the
@@ -498,8 +483,7 @@ pub(crate) fn fit_shot(
         .map_or(0.0, |r| r.bias_n);
     let horizon = horizon_s(m, shot);
     let path = simulate_shot(model, exp, shot, horizon, kick, assume, &m.noise, stop)?;
-    let mut misfit_m = Vec::new();
-    let tau_s = align(m, shot, &path, &mut misfit_m);
+    let (tau_s, misfit_m) = align(m, shot, &path);
     Some(ShotFit {
         tau_s,
         path,
@@ -793,8 +777,7 @@ mod tests {
             readings: [None, None],
             noise: ControllerNoise::default(),
         };
-        let mut misfit_m = Vec::new();
-        let found = align(&m, &m.shots[0], &path, &mut misfit_m);
+        let (found, misfit_m) = align(&m, &m.shots[0], &path);
         assert!((found - tau).abs() < 1e-6, "slide {found} against {tau}");
         assert_eq!(misfit_m.len(), 300);
         let worst = misfit_m.iter().fold(0.0f64, |w, r| w.max(r.abs()));

@@ -363,11 +363,7 @@ mod tests {
     #[test]
     fn finds_the_minimum_of_a_valley_and_honours_the_budget() {
         let cancel = AtomicBool::new(false);
-        let quiet = |_: &FitProgress| {};
-        let control = FitControl {
-            cancel: &cancel,
-            progress: &quiet,
-        };
+        let control = FitControl::cancelled_by(&cancel);
         let rosen = |z: &[f64]| Some((1.0 - z[0]).powi(2) + 100.0 * (z[1] - z[0] * z[0]).powi(2));
         let budget = Budget::new(&control, 100_000, 0, 0, None);
         let r = nelder_mead(
@@ -401,11 +397,7 @@ mod tests {
     #[test]
     fn an_evaluation_stopped_part_way_ends_the_run_with_its_best_point() {
         let cancel = AtomicBool::new(false);
-        let quiet = |_: &FitProgress| {};
-        let control = FitControl {
-            cancel: &cancel,
-            progress: &quiet,
-        };
+        let control = FitControl::cancelled_by(&cancel);
         let calls = AtomicU64::new(0);
         // The 41st evaluation is stopped part-way, as a deadline or a
         // cancel inside the simulation would stop it.
@@ -431,11 +423,7 @@ mod tests {
     #[test]
     fn the_search_leaves_the_time_its_reports_take() {
         let cancel = AtomicBool::new(false);
-        let quiet = |_: &FitProgress| {};
-        let control = FitControl {
-            cancel: &cancel,
-            progress: &quiet,
-        };
+        let control = FitControl::cancelled_by(&cancel);
         let hour = Some(Instant::now() + std::time::Duration::from_secs(3600));
         // Reports that take no evaluations leave the whole hour to the search.
         let free = Budget::new(&control, 100, 0, 0, hour);

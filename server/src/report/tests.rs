@@ -12,10 +12,7 @@ fn a_report_has_every_part_and_escapes_its_inputs() {
     let trace = parse_trace(trace_csv, usize::MAX).unwrap();
     let exp = wire::parse_experiment_json(meta).unwrap();
     let cancel = AtomicBool::new(false);
-    let control = FitControl {
-        cancel: &cancel,
-        progress: &|_| {},
-    };
+    let control = FitControl::cancelled_by(&cancel);
     let id = identify_rig(
         &trace,
         &exp,

@@ -475,10 +475,7 @@ mod edge_tests {
             super::super::parse_experiment_json(include_str!("../../../examples/meta-rig.json"))
                 .unwrap();
         let cancel = std::sync::atomic::AtomicBool::new(false);
-        let control = FitControl {
-            cancel: &cancel,
-            progress: &|_| {},
-        };
+        let control = FitControl::cancelled_by(&cancel);
         let search = crate::pipeline::Search {
             family: FamilyChoice::Auto,
             seed: 0,
