@@ -95,6 +95,15 @@ fn benches(c: &mut Criterion) {
     g.bench_function("cost_evaluation_val_01", |b| {
         b.iter(|| black_box(val_objective.chi2(black_box(&stiction))))
     });
+    // The exponential candidate the fit of val_01 settles on: its drop is
+    // a few mm/s wide, so every slipping period takes RK4 steps.
+    let exponential = FrictionModel::exponential(
+        1.567, -1.793, 0.676, -0.793, 0.0045, -0.00105, 1.54, 0.577, 0.0,
+    )
+    .unwrap();
+    g.bench_function("cost_evaluation_val_01_exponential", |b| {
+        b.iter(|| black_box(val_objective.chi2(black_box(&exponential))))
+    });
     g.bench_function("auto_val_01", |b| {
         b.iter(|| black_box(auto_fit(&val, &val_exp)))
     });

@@ -92,6 +92,24 @@ fn h_of(c: f64, t: f64) -> f64 {
     }
 }
 
+/// `e^z`: for `|z| <= 1/8` by its Taylor series to `z^7` (within 2e-12 of
+/// it there, Estrin's scheme keeping the dependency chain short), beyond
+/// that by libm. A stage of the simulator's RK4 step is mostly that close
+/// to the step's start, and `exp` is its hottest call.
+#[inline]
+fn exp_small(z: f64) -> f64 {
+    if z.abs() > 0.125 {
+        return z.exp();
+    }
+    let z2 = z * z;
+    let z4 = z2 * z2;
+    let a = 1.0 + z;
+    let b = 0.5 + z * (1.0 / 6.0);
+    let c = 1.0 / 24.0 + z * (1.0 / 120.0);
+    let d = 1.0 / 720.0 + z * (1.0 / 5040.0);
+    (a + z2 * b) + z4 * (c + z2 * d)
+}
+
 impl Curve {
     fn new(curve: &SlipCurve, d: Direction, mass: f64, h: f64) -> Self {
         let s = d.sign();
@@ -344,15 +362,25 @@ impl Plant {
     /// One RK4 step of (w, x) over `h`.
     #[inline]
     fn rk4(&self, c: &Curve, up: f64, w: f64, h: f64) -> (f64, f64) {
-        self.rk4_from(c, up, w, self.rhs(c, up, w), h)
+        let decay = (-w / c.v0).exp();
+        let k1 = (up - c.force_decayed(w, decay)) * self.inv_m;
+        self.rk4_decayed(c, up, w, decay, k1, h)
     }
 
-    /// [`Plant::rk4`] given its first stage `k1`, the slope at `w`.
+    /// [`Plant::rk4`] given the decay `e^(-w/v0)` at `w` and the first stage
+    /// `k1`, the slope there. A stage's decay is `decay e^(-dw/v0)` with its
+    /// offset `dw` from `w`, so the one exponential at `w` serves the four
+    /// stages wherever a stage lies within an eighth of `v0` of it.
     #[inline]
-    fn rk4_from(&self, c: &Curve, up: f64, w: f64, k1: f64, h: f64) -> (f64, f64) {
-        let k2 = self.rhs(c, up, w + 0.5 * h * k1);
-        let k3 = self.rhs(c, up, w + 0.5 * h * k2);
-        let k4 = self.rhs(c, up, w + h * k3);
+    fn rk4_decayed(&self, c: &Curve, up: f64, w: f64, decay: f64, k1: f64, h: f64) -> (f64, f64) {
+        let inv_v0 = 1.0 / c.v0;
+        let stage = |dw: f64| {
+            let d = decay * exp_small(-dw * inv_v0);
+            (up - c.force_decayed(w + dw, d)) * self.inv_m
+        };
+        let k2 = stage(0.5 * h * k1);
+        let k3 = stage(0.5 * h * k2);
+        let k4 = stage(h * k3);
         let dw = h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
         // x' = w + alpha; w at the RK stages gives x by the same weights.
         let dx = h / 6.0 * (w + 2.0 * (w + 0.5 * h * k1) + 2.0 * (w + 0.5 * h * k2) + (w + h * k3))
@@ -394,7 +422,7 @@ impl Plant {
             let max_h = 0.15 / lip.max(1e-300);
             // Equal steps over what is left rather than one short last step.
             let hs = left / (left / max_h).ceil().max(1.0);
-            let (w1, dx) = self.rk4_from(c, up, w, k1, hs);
+            let (w1, dx) = self.rk4_decayed(c, up, w, decay, k1, hs);
             if can_stop && w1 <= 0.0 {
                 // Newton on the step length tau: phi(tau) = w after RK4(tau),
                 // phi'(tau) ≈ g(phi(tau)).
@@ -484,6 +512,119 @@ mod tests {
                 "t {t}: x {} against {x}",
                 s.x_m
             );
+        }
+    }
+
+    /// Within its Taylor range `exp_small` is libm's `exp` to the bound its
+    /// doc gives, the first term left out (`z^8 / 8!`, 1.5e-12 at `z = 1/8`),
+    /// and beyond it libm's own.
+    #[test]
+    fn the_short_exponential_is_the_exponential() {
+        for k in -1000..=1000 {
+            let z = k as f64 * 0.125e-3;
+            let (got, want) = (exp_small(z), z.exp());
+            assert!(
+                (got - want).abs() <= 2e-12 * want,
+                "z {z}: {got} against {want}"
+            );
+        }
+        for z in [0.125 + 1e-12, -0.2, 3.0, -40.0] {
+            assert_eq!(exp_small(z), z.exp());
+        }
+    }
+
+    /// With viscosity the slip has no closed form, so it is held against
+    /// RK4 on a grid of 0.2 µs (some 10⁻⁴ of `1/L` at the stiffest curve
+    /// here, and of `v0 / w'` in the fastest transit): a breakaway escaping
+    /// the edge of sticking, transits of the drop accelerating and
+    /// decelerating into a stick, and slips on the flat, with viscosity
+    /// from light to heavier than any validation rig's. The bounds are what
+    /// the rig can see, with val_01's quanta: the position within a
+    /// thousandth of its 0.245 mm quantum, the slipping force that the
+    /// velocity implies within half of its 3.7 mN force quantum, and the
+    /// instant of a stick within a five-thousandth of the period.
+    #[test]
+    fn a_viscous_exponential_slip_follows_a_fine_reference() {
+        let (f0, df, m, period) = (1.6, 0.8, 0.8, 0.005);
+        for &v0 in &[1e-3, 1e-2] {
+            for &b in &[0.5, 5.0, 20.0] {
+                for &(u, w_start) in &[
+                    (1.6005, 0.0),
+                    (1.9, 3.0 * v0),
+                    (0.5, 10.0 * v0),
+                    (0.5, 3.0 * v0),
+                    (1.3, 0.3 * v0),
+                    (1.0, 40.0 * v0),
+                ] {
+                    let model = FrictionModel::exponential(f0, -f0, df, -df, v0, -v0, b, b, 0.0)
+                        .expect("valid");
+                    let plant = Plant::new(&model, m, period);
+                    let force = |w: f64| (f0 - df) + df * (-w / v0).exp() + b * w;
+                    let (mut w, mut x, mut t, mut stuck_at) = (w_start, 0.0, 0.0, None);
+                    let h: f64 = 2e-7;
+                    let mut s = PlantState {
+                        x_m: 0.0,
+                        v_mps: w_start,
+                        mode: Mode::Slip(Direction::Positive),
+                    };
+                    let mut entered = None;
+                    for k in 1..=4 {
+                        let t_end = k as f64 * period;
+                        while stuck_at.is_none() && t < t_end - 1e-12 {
+                            let hh = h.min(t_end - t);
+                            let g = |w: f64| (u - force(w)) / m;
+                            let k1 = g(w);
+                            let k2 = g(w + 0.5 * hh * k1);
+                            let k3 = g(w + 0.5 * hh * k2);
+                            let k4 = g(w + hh * k3);
+                            let w1 = w + hh / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+                            let dx = hh / 6.0
+                                * (w + 2.0 * (w + 0.5 * hh * k1)
+                                    + 2.0 * (w + 0.5 * hh * k2)
+                                    + (w + hh * k3));
+                            if w1 <= 0.0 {
+                                let f = w / (w - w1);
+                                x += f * dx;
+                                t += f * hh;
+                                stuck_at = Some(t);
+                                w = 0.0;
+                            } else {
+                                w = w1;
+                                x += dx;
+                                t += hh;
+                            }
+                        }
+                        let before = k as f64 * period - period;
+                        plant.advance(&mut s, u, period, &mut |e| {
+                            if let Transition::EnterBand { dt_s, .. } = e {
+                                entered = Some(before + dt_s);
+                            }
+                        });
+                        let case = format!("v0 {v0} b {b} u {u} w0 {w_start} t {t_end}");
+                        let df_n = (force(s.v_mps) - force(w)).abs();
+                        assert!(
+                            df_n <= 0.5 * 3.7e-3,
+                            "{case}: v {} against {w}: force off by {df_n} N",
+                            s.v_mps
+                        );
+                        assert!(
+                            (s.x_m - x).abs() <= 1e-3 * 2.45e-4,
+                            "{case}: x {} against {x}",
+                            s.x_m
+                        );
+                        match (entered, stuck_at) {
+                            (Some(a), Some(r)) => {
+                                assert!((a - r).abs() <= 1e-6, "{case}: stuck at {a} against {r}")
+                            }
+                            (None, None) => {}
+                            other => panic!("{case}: sticking {other:?}"),
+                        }
+                        if entered.is_some() {
+                            break;
+                        }
+                    }
+                }
+            }
         }
     }
 }

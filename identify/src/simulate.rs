@@ -182,12 +182,11 @@ fn sin_cos_turns(t: f64) -> (f64, f64) {
     let c = (C[0] + C[1] * z)
         + (C[2] + C[3] * z) * z2
         + ((C[4] + C[5] * z) + (C[6] + C[7] * z) * z2) * z4;
-    match (quarter as i64) & 3 {
-        0 => (s, c),
-        1 => (c, -s),
-        2 => (-s, -c),
-        _ => (-c, s),
-    }
+    // The quadrant is as good as random from one call to the next, so it
+    // selects by index, not by a branch the predictor would miss.
+    let turn = [s, c, -s, -c];
+    let k = (quarter as i64 & 3) as usize;
+    (turn[k], turn[(k + 1) & 3])
 }
 
 impl ControllerState {
