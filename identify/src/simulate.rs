@@ -79,6 +79,9 @@ struct Dither {
 struct Ripple {
     coef: [f64; HARMONICS],
     kept: usize,
+    /// `1 / q`: a division is the slowest step of the quantizer's
+    /// expectation.
+    inv_q: f64,
 }
 
 const HARMONICS: usize = 4;
@@ -93,7 +96,10 @@ pub const DITHER_MIN_QUANTA: f64 = 0.2;
 fn damping(sd: f64, q: f64) -> Option<Ripple> {
     (q > 0.0 && sd >= DITHER_MIN_QUANTA * q).then(|| {
         let r = sd / q;
-        let mut ripple = Ripple::default();
+        let mut ripple = Ripple {
+            inv_q: 1.0 / q,
+            ..Ripple::default()
+        };
         for i in 0..HARMONICS {
             let k = (i + 1) as f64;
             let d = (-2.0 * std::f64::consts::PI.powi(2) * k * k * r * r).exp();
@@ -117,10 +123,14 @@ fn damping(sd: f64, q: f64) -> Option<Ripple> {
 fn expected_nearest(q: f64, y: f64, ripple: &Ripple) -> f64 {
     // With 0.45 quantum of noise or more no harmonic is left, and the
     // quantizer is the line.
-    if ripple.kept == 0 {
-        return y;
+    match ripple.kept {
+        0 => return y,
+        // The usual case (noise of 0.3-0.45 quantum keeps one harmonic)
+        // needs no cosine for a recurrence.
+        1 => return y + q * ripple.coef[0] * sin_turns(y * ripple.inv_q),
+        _ => {}
     }
-    let (s1, c1) = sin_cos_turns(y / q);
+    let (s1, c1) = sin_cos_turns(y * ripple.inv_q);
     // sin(kθ) by the recurrence sin((k+1)θ) = 2 cos θ sin(kθ) - sin((k-1)θ).
     let (mut prev, mut cur) = (0.0, s1);
     let mut sum = 0.0;
@@ -141,6 +151,32 @@ fn round_half_even(t: f64) -> f64 {
     } else {
         t.round()
     }
+}
+
+/// `sin 2πt`, reduced exactly to within a quarter turn of zero by the
+/// turn's symmetries (`sin 2π(1/2 - r) = sin 2πr`), without a branch, and
+/// summed from its Taylor series to `y^15`: within 1e-11 there.
+#[inline]
+fn sin_turns(t: f64) -> f64 {
+    const S: [f64; 8] = [
+        1.0,
+        -1.0 / 6.0,
+        1.0 / 120.0,
+        -1.0 / 5040.0,
+        1.0 / 362_880.0,
+        -1.0 / 39_916_800.0,
+        1.0 / 6_227_020_800.0,
+        -1.0 / 1_307_674_368_000.0,
+    ];
+    let r = t - round_half_even(t);
+    let a = r.abs();
+    let y = (a.min(0.5 - a) * std::f64::consts::TAU).copysign(r);
+    let z = y * y;
+    let z2 = z * z;
+    let z4 = z2 * z2;
+    y * ((S[0] + S[1] * z)
+        + (S[2] + S[3] * z) * z2
+        + ((S[4] + S[5] * z) + (S[6] + S[7] * z) * z2) * z4)
 }
 
 /// `(sin 2πt, cos 2πt)`. The turn reduces exactly (`t - round(t)`), so
@@ -863,6 +899,17 @@ mod tests {
         assert_eq!(sin_cos_turns(0.0), (0.0, 1.0));
         assert_eq!(sin_cos_turns(0.25).0, 1.0);
         assert_eq!(sin_cos_turns(-0.5).1, -1.0);
+    }
+
+    #[test]
+    fn the_sine_of_a_turn_is_the_sine() {
+        for k in -4000..=4000 {
+            let t = k as f64 * 0.000_731 + 1e-3;
+            let want = (std::f64::consts::TAU * t).sin();
+            assert!((sin_turns(t) - want).abs() <= 1e-11, "t {t}");
+        }
+        assert_eq!(sin_turns(0.0), 0.0);
+        assert_eq!(sin_turns(0.5), 0.0);
     }
 
     #[test]
