@@ -1,6 +1,6 @@
 //! The 1-DOF plant of eq. 2.15 with the stick-slip friction of eq. 2.1, moved
-//! exactly (or, for the exponential family, by RK4 with located events) over
-//! an interval of constant applied force.
+//! exactly (or, for the exponential family, by RK4 or the slip's Taylor
+//! series, with located events) over an interval of constant applied force.
 //!
 //! Why event-driven: with a fixed step the velocity can jump across the zero
 //! band `[-alpha, alpha]` in one step and a stick is missed. Here every entry
@@ -17,7 +17,10 @@
 //! mirroring: `w = s (v - s alpha) >= 0`, `u' = s u`, and the curve with its
 //! signs flipped.
 
+mod series;
+
 use crate::friction::{Direction, FrictionModel, SlipCurve};
+use series::Series;
 
 /// Whether the mass is inside the zero band or slipping in a direction.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -396,7 +399,9 @@ impl Plant {
     /// (where `dF e^(-w/v0)` is below the rounding of the force) the rest of
     /// the interval is the linear curve's closed form, used only if it stays
     /// out there. A fit that wanders to `v0 = 1e-4` would otherwise pay
-    /// hundreds of steps per controller period.
+    /// hundreds of steps per controller period. A step whose Taylor
+    /// [`Series`] holds to [`series::SERIES_TOL`] takes the series instead of RK4's
+    /// four stages: most steps of a slow slip on a wide drop do.
     fn slip_rk4(&self, c: &Curve, w0: f64, x0: f64, up: f64, rem: f64) -> (f64, f64, f64, bool) {
         const FLAT: f64 = 36.0;
         // The flow of a 1-D autonomous ODE is monotone, so w can only reach 0
@@ -422,24 +427,32 @@ impl Plant {
             let max_h = 0.15 / lip.max(1e-300);
             // Equal steps over what is left rather than one short last step.
             let hs = left / (left / max_h).ceil().max(1.0);
+            let series = Series::new(c, decay, k1, self.inv_m);
+            if series.holds_over(hs) {
+                let w1 = series.w_after(w, hs);
+                if can_stop && w1 <= 0.0 {
+                    // Newton on the series' zero: a polynomial in the time.
+                    let tau = crossing(hs, w, w1, |tau| {
+                        (series.w_after(w, tau), series.rate_after(tau))
+                    });
+                    return (
+                        0.0,
+                        x + series.dx_after(w, self.alpha, tau),
+                        used + tau,
+                        true,
+                    );
+                }
+                x += series.dx_after(w, self.alpha, hs);
+                w = if can_stop { w1 } else { w1.max(0.0) };
+                used = if hs >= left { rem } else { used + hs };
+                continue;
+            }
             let (w1, dx) = self.rk4_decayed(c, up, w, decay, k1, hs);
             if can_stop && w1 <= 0.0 {
-                // Newton on the step length tau: phi(tau) = w after RK4(tau),
-                // phi'(tau) ≈ g(phi(tau)).
-                let mut tau = hs * w / (w - w1);
-                for _ in 0..8 {
+                let tau = crossing(hs, w, w1, |tau| {
                     let (wt, _) = self.rk4(c, up, w, tau);
-                    let g = self.rhs(c, up, wt);
-                    if g >= 0.0 {
-                        break;
-                    }
-                    let next = (tau - wt / g).clamp(0.0, hs);
-                    if (next - tau).abs() <= 1e-15 * hs.max(1e-300) + 1e-18 {
-                        tau = next;
-                        break;
-                    }
-                    tau = next;
-                }
+                    (wt, self.rhs(c, up, wt))
+                });
                 let (_, dxt) = self.rk4(c, up, w, tau);
                 return (0.0, x + dxt, used + tau, true);
             }
@@ -449,6 +462,27 @@ impl Plant {
         }
         (w, x, rem, false)
     }
+}
+
+/// Where within a step of length `h` a decreasing speed, `w0 > 0` at its
+/// start and `w1 <= 0` at its end, reaches zero: Newton on the step's
+/// length, `at(tau)` giving the speed after `tau` and its rate there.
+#[inline]
+fn crossing(h: f64, w0: f64, w1: f64, at: impl Fn(f64) -> (f64, f64)) -> f64 {
+    let mut tau = h * w0 / (w0 - w1);
+    for _ in 0..8 {
+        let (w, g) = at(tau);
+        if g >= 0.0 {
+            break;
+        }
+        let next = (tau - w / g).clamp(0.0, h);
+        if (next - tau).abs() <= 1e-15 * h.max(1e-300) + 1e-18 {
+            tau = next;
+            break;
+        }
+        tau = next;
+    }
+    tau
 }
 
 #[cfg(test)]
