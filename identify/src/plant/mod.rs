@@ -63,6 +63,9 @@ struct Curve {
     f0: f64,
     df: f64,
     v0: f64,
+    /// `1 / v0` (0 for a linear curve): the integrator multiplies where it
+    /// would divide, a division costing it as much as a stage.
+    inv_v0: f64,
     b: f64,
     /// `b / m`.
     c: f64,
@@ -128,6 +131,7 @@ impl Curve {
             f0,
             df,
             v0,
+            inv_v0: if linear { 0.0 } else { 1.0 / v0 },
             b,
             c,
             linear,
@@ -142,7 +146,7 @@ impl Curve {
         if self.linear {
             self.f0 + self.b * w
         } else {
-            self.force_decayed(w, (-w / self.v0).exp())
+            self.force_decayed(w, (-w * self.inv_v0).exp())
         }
     }
 
@@ -171,6 +175,8 @@ pub struct Plant {
 /// Guard against a transition loop inside one interval (never reached by a
 /// consistent model; a stick and a breakaway take at most four).
 const MAX_TRANSITIONS: usize = 16;
+/// `h L` of the exponential slip's longest step.
+const MAX_HL: f64 = 0.15;
 /// Cap on the RK4 steps of one interval (the stiffest curve the fit allows
 /// needs a few hundred).
 const MAX_RK4_STEPS: usize = 10_000;
@@ -365,7 +371,7 @@ impl Plant {
     /// One RK4 step of (w, x) over `h`.
     #[inline]
     fn rk4(&self, c: &Curve, up: f64, w: f64, h: f64) -> (f64, f64) {
-        let decay = (-w / c.v0).exp();
+        let decay = (-w * c.inv_v0).exp();
         let k1 = (up - c.force_decayed(w, decay)) * self.inv_m;
         self.rk4_decayed(c, up, w, decay, k1, h)
     }
@@ -376,9 +382,8 @@ impl Plant {
     /// stages wherever a stage lies within an eighth of `v0` of it.
     #[inline]
     fn rk4_decayed(&self, c: &Curve, up: f64, w: f64, decay: f64, k1: f64, h: f64) -> (f64, f64) {
-        let inv_v0 = 1.0 / c.v0;
         let stage = |dw: f64| {
-            let d = decay * exp_small(-dw * inv_v0);
+            let d = decay * exp_small(-dw * c.inv_v0);
             (up - c.force_decayed(w + dw, d)) * self.inv_m
         };
         let k2 = stage(0.5 * h * k1);
@@ -421,12 +426,16 @@ impl Plant {
                 }
             }
             // One exponential for the step's size and its first stage.
-            let decay = (-w / c.v0).exp();
-            let lip = (c.b + c.df / c.v0 * decay) * self.inv_m;
+            let decay = (-w * c.inv_v0).exp();
+            let lip = (c.b + c.df * c.inv_v0 * decay) * self.inv_m;
             let k1 = (up - c.force_decayed(w, decay)) * self.inv_m;
-            let max_h = 0.15 / lip.max(1e-300);
-            // Equal steps over what is left rather than one short last step.
-            let hs = left / (left / max_h).ceil().max(1.0);
+            // Equal steps over what is left rather than one short last step;
+            // mostly one is enough, and that needs no division to say so.
+            let hs = if lip * left <= MAX_HL {
+                left
+            } else {
+                left / (left * lip / MAX_HL).ceil()
+            };
             let series = Series::new(c, decay, k1, self.inv_m);
             if series.holds_over(hs) {
                 let w1 = series.w_after(w, hs);

@@ -27,7 +27,7 @@ impl Series {
     /// At a speed whose decay is `decay` and slope `g` (m/s²).
     #[inline]
     pub(super) fn new(c: &Curve, decay: f64, g: f64, inv_m: f64) -> Self {
-        let inv_v0 = 1.0 / c.v0;
+        let inv_v0 = c.inv_v0;
         let e1 = c.df * decay * inv_v0 * inv_m;
         let g1 = e1 - c.c;
         let g2 = -e1 * inv_v0;
