@@ -19,9 +19,14 @@ pub(super) struct Series {
 }
 
 /// A step takes the series where its first left-out term moves `w` by at
-/// most this fraction of the step's own change (RK4's error at its longest
-/// step, `h L = 0.15`, is about `(h L)^5 / 120 = 6e-7` of it).
-pub(super) const SERIES_TOL: f64 = 1e-6;
+/// most this fraction of the step's own change. Summed over a slip, that is
+/// at most this fraction of its speed, and of its travel in position: some
+/// 20 nm of a 2 mm slip, a ten-thousandth of a 0.245 mm quantum, where the
+/// truth's χ² on every validation trace moves by under 10⁻⁴. (RK4's error
+/// at its longest step, `h L = 0.15`, is about `(h L)^5 / 120 = 6e-7` of the
+/// step's change; 1e-6 here takes the series on 77 % of val_01's steps,
+/// this on 93 %.)
+pub(super) const SERIES_TOL: f64 = 1e-5;
 
 impl Series {
     /// At a speed whose decay is `decay` and slope `g` (m/s²).
