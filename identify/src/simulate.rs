@@ -153,21 +153,24 @@ fn round_half_even(t: f64) -> f64 {
     }
 }
 
+/// Taylor coefficients of `sin y / y` in `z = y²`, to `z^7`.
+const SIN_OVER_Y: [f64; 8] = [
+    1.0,
+    -1.0 / 6.0,
+    1.0 / 120.0,
+    -1.0 / 5040.0,
+    1.0 / 362_880.0,
+    -1.0 / 39_916_800.0,
+    1.0 / 6_227_020_800.0,
+    -1.0 / 1_307_674_368_000.0,
+];
+
 /// `sin 2πt`, reduced exactly to within a quarter turn of zero by the
 /// turn's symmetries (`sin 2π(1/2 - r) = sin 2πr`), without a branch, and
 /// summed from its Taylor series to `y^15`: within 1e-11 there.
 #[inline]
 fn sin_turns(t: f64) -> f64 {
-    const S: [f64; 8] = [
-        1.0,
-        -1.0 / 6.0,
-        1.0 / 120.0,
-        -1.0 / 5040.0,
-        1.0 / 362_880.0,
-        -1.0 / 39_916_800.0,
-        1.0 / 6_227_020_800.0,
-        -1.0 / 1_307_674_368_000.0,
-    ];
+    const S: [f64; 8] = SIN_OVER_Y;
     let r = t - round_half_even(t);
     let a = r.abs();
     let y = (a.min(0.5 - a) * std::f64::consts::TAU).copysign(r);
@@ -186,18 +189,11 @@ fn sin_turns(t: f64) -> f64 {
 /// quantizer takes.
 #[inline]
 fn sin_cos_turns(t: f64) -> (f64, f64) {
-    // Taylor coefficients of sin y / y and cos y in z = y², to z^6 and
-    // z^7: within 2e-14 and 1e-15 for |y| <= π/4. Summed in Estrin's
+    // Taylor coefficients of sin y / y and cos y in z = y², to z^6 (the
+    // first seven of SIN_OVER_Y) and z^7: within 2e-14 and 1e-15 for
+    // |y| <= π/4. Summed in Estrin's
     // scheme, whose short dependency chains the multiplier overlaps.
-    const S: [f64; 7] = [
-        1.0,
-        -1.0 / 6.0,
-        1.0 / 120.0,
-        -1.0 / 5040.0,
-        1.0 / 362_880.0,
-        -1.0 / 39_916_800.0,
-        1.0 / 6_227_020_800.0,
-    ];
+    const S: [f64; 8] = SIN_OVER_Y;
     const C: [f64; 8] = [
         1.0,
         -1.0 / 2.0,

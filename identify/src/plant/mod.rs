@@ -399,14 +399,14 @@ impl Plant {
     /// RK4 with located zero crossing for the exponential family.
     ///
     /// The curve is stiff only near w = 0, and only when `v0` is small: its
-    /// Lipschitz constant is `(b + dF e^(-w/v0)/v0)/m`. So each RK4 step is
-    /// sized to the local constant (`h·L <= 0.15`), and once `w > 36 v0`
+    /// Lipschitz constant is `(b + dF e^(-w/v0)/v0)/m`. So each step is sized
+    /// to the local constant (`h·L <=` [`MAX_HL`]), and once `w > 36 v0`
     /// (where `dF e^(-w/v0)` is below the rounding of the force) the rest of
     /// the interval is the linear curve's closed form, used only if it stays
     /// out there. A fit that wanders to `v0 = 1e-4` would otherwise pay
     /// hundreds of steps per controller period. A step whose Taylor
-    /// [`Series`] holds to [`series::SERIES_TOL`] takes the series instead of RK4's
-    /// four stages: most steps of a slow slip on a wide drop do.
+    /// [`Series`] holds to [`series::SERIES_TOL`] takes the series instead
+    /// of RK4's four stages: most steps of a slow slip on a wide drop do.
     fn slip_rk4(&self, c: &Curve, w0: f64, x0: f64, up: f64, rem: f64) -> (f64, f64, f64, bool) {
         const FLAT: f64 = 36.0;
         // The flow of a 1-D autonomous ODE is monotone, so w can only reach 0
@@ -437,33 +437,28 @@ impl Plant {
                 left / (left * lip / MAX_HL).ceil()
             };
             let series = Series::new(c, decay, k1, self.inv_m);
-            if series.holds_over(hs) {
-                let w1 = series.w_after(w, hs);
-                if can_stop && w1 <= 0.0 {
-                    // Newton on the series' zero: a polynomial in the time.
+            let by_series = series.holds_over(hs);
+            let (w1, dx) = if by_series {
+                (series.w_after(w, hs), series.dx_after(w, self.alpha, hs))
+            } else {
+                self.rk4_decayed(c, up, w, decay, k1, hs)
+            };
+            if can_stop && w1 <= 0.0 {
+                // Newton on the step's length, by the step's own method (the
+                // series' zero is a polynomial's).
+                let (tau, dx) = if by_series {
                     let tau = crossing(hs, w, w1, |tau| {
                         (series.w_after(w, tau), series.rate_after(tau))
                     });
-                    return (
-                        0.0,
-                        x + series.dx_after(w, self.alpha, tau),
-                        used + tau,
-                        true,
-                    );
-                }
-                x += series.dx_after(w, self.alpha, hs);
-                w = if can_stop { w1 } else { w1.max(0.0) };
-                used = if hs >= left { rem } else { used + hs };
-                continue;
-            }
-            let (w1, dx) = self.rk4_decayed(c, up, w, decay, k1, hs);
-            if can_stop && w1 <= 0.0 {
-                let tau = crossing(hs, w, w1, |tau| {
-                    let (wt, _) = self.rk4(c, up, w, tau);
-                    (wt, self.rhs(c, up, wt))
-                });
-                let (_, dxt) = self.rk4(c, up, w, tau);
-                return (0.0, x + dxt, used + tau, true);
+                    (tau, series.dx_after(w, self.alpha, tau))
+                } else {
+                    let tau = crossing(hs, w, w1, |tau| {
+                        let (wt, _) = self.rk4(c, up, w, tau);
+                        (wt, self.rhs(c, up, wt))
+                    });
+                    (tau, self.rk4(c, up, w, tau).1)
+                };
+                return (0.0, x + dx, used + tau, true);
             }
             w = if can_stop { w1 } else { w1.max(0.0) };
             x += dx;
