@@ -6,14 +6,14 @@
 #
 # Env: BIN (default target/release/stickslip; build it first with
 #      cargo build --release -p stickslip-server --bin stickslip),
-#      DATA (default ../shared/data/validation beside the repo),
+#      DATA (default tests/validation/data, the repo's copy of the validation set),
 #      RUNS (stickslip runs per case, default 3), PEER_ARGS (extra peer.py flags).
 # Makes scripts/peer/.venv from requirements.txt when it is missing.
 set -euo pipefail
 HERE="$(cd "$(dirname "$0")" && pwd)"
 ROOT="$(cd "$HERE/../.." && pwd)"
 BIN="${BIN:-$ROOT/target/release/stickslip}"
-DATA="${DATA:-$(cd "$ROOT/.." && pwd)/shared/data/validation}"
+DATA="${DATA:-$ROOT/tests/validation/data}"
 RUNS="${RUNS:-3}"
 PEER_ARGS="${PEER_ARGS:-}"
 CASES=("$@")
