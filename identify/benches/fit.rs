@@ -96,7 +96,8 @@ fn benches(c: &mut Criterion) {
         b.iter(|| black_box(val_objective.chi2(black_box(&stiction))))
     });
     // The exponential candidate the fit of val_01 settles on: its drop is
-    // a few mm/s wide, so every slipping period takes RK4 steps.
+    // a few mm/s wide, so every slipping period takes the integrator's
+    // steps (the slip's series, or RK4 where the series does not hold).
     let exponential = FrictionModel::exponential(
         1.567, -1.793, 0.676, -0.793, 0.0045, -0.00105, 1.54, 0.577, 0.0,
     )

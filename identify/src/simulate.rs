@@ -191,8 +191,8 @@ fn sin_turns(t: f64) -> f64 {
 fn sin_cos_turns(t: f64) -> (f64, f64) {
     // Taylor coefficients of sin y / y and cos y in z = y², to z^6 (the
     // first seven of SIN_OVER_Y) and z^7: within 2e-14 and 1e-15 for
-    // |y| <= π/4. Summed in Estrin's
-    // scheme, whose short dependency chains the multiplier overlaps.
+    // |y| <= π/4. Summed in Estrin's scheme, whose short dependency chains
+    // the multiplier overlaps.
     const S: [f64; 8] = SIN_OVER_Y;
     const C: [f64; 8] = [
         1.0,

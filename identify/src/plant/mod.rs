@@ -70,7 +70,7 @@ struct Curve {
     /// `b / m`.
     c: f64,
     linear: bool,
-    /// Interval for which `g_h`, `h_h`, `decay_h` were precomputed.
+    /// Interval for which `g_h` and `h_h` were precomputed.
     h: f64,
     g_h: f64,
     h_h: f64,
