@@ -17,7 +17,7 @@ use super::objective::{
 use super::params::{self, Spec};
 use super::search::{nelder_mead, Budget};
 use super::shots::{ix, Measured};
-use super::{quantum, start, uncertainty};
+use super::{marquardt, quantum, start, uncertainty};
 use super::{Candidate, FitOptions, Objective, ParamEstimate, StopReason};
 
 /// A point of the whole cost: `(cost, z, residuals)`.
@@ -26,6 +26,18 @@ type Seen = (f64, Vec<f64>, Vec<f64>);
 /// One direction's search: its parameters' indices and their best values,
 /// its iterations, whether its simplex converged, its polishes' evaluations.
 type Found = (Vec<usize>, Vec<f64>, u64, bool, u64);
+
+/// Levenberg-Marquardt iterations a search start may take...
+const START_ITERATIONS: usize = 15;
+/// ...of which every start takes this many...
+const RACE_ITERATIONS: usize = 8;
+/// ...and only this many of the best go on (val_01: 5168 → 4145
+/// evaluations in all). A shorter race loses: after three (or five)
+/// iterations the start that ends lowest was not yet among the two (or
+/// three) lowest on seeds 11-13 of the exponential recovery sweep, whose
+/// fits then ended 15-56 higher in χ²; after eight the fits were those
+/// of every start run to the end.
+const RACE_FINALISTS: usize = 2;
 
 /// One family's search: grid, Nelder-Mead from the best starts, polish,
 /// intervals. `None` when the caller cancelled it.
@@ -70,8 +82,9 @@ pub(super) fn fit_family(
     // its half of the shots: Levenberg-Marquardt takes each start down its
     // valley (the slipping level, the drop, its velocity and the viscous
     // slope trade along narrow, curved valleys that a simplex crawls along
-    // and can collapse in), Nelder-Mead searches around the best of them,
-    // and Levenberg-Marquardt finds the bottom. A joint polish over both
+    // and can collapse in), the starts racing (a few iterations each, the
+    // best two on to the bottom), Nelder-Mead searches around the best of
+    // them, and Levenberg-Marquardt finds the bottom. A joint polish over both
     // directions and every shot (the start-up's included) ends it.
     let n_starts = options.starts.max(1) + 3;
     let spend = || budget.spend();
@@ -124,20 +137,31 @@ pub(super) fn fit_family(
                 Err(_) => Some(worst),
             }
         };
-        let mut evals = 0;
-        let mut best: Option<(Vec<f64>, f64)> = None;
+        // The starts race: a few iterations each, then the best of them on
+        // to the bottom of their valleys.
+        let mut runs: Vec<marquardt::Descent> = Vec::with_capacity(from.len());
         for z0 in from {
             if budget.exhausted() {
                 break;
             }
             let zd0: Vec<f64> = idx.iter().map(|&i| z0[i]).collect();
-            let (zd, c, e) = uncertainty::polish(&res_d, &zd0, 15);
-            evals += e;
-            if best.as_ref().is_none_or(|b| c < b.1) {
-                best = Some((zd, c));
-            }
+            let mut run = marquardt::Descent::start(&res_d, &zd0);
+            run.run(&res_d, RACE_ITERATIONS);
+            runs.push(run);
         }
-        let (zd, c) = best?;
+        runs.sort_by(|a, b| a.cost.total_cmp(&b.cost));
+        for run in runs.iter_mut().take(RACE_FINALISTS) {
+            if budget.exhausted() {
+                break;
+            }
+            run.run(&res_d, START_ITERATIONS - RACE_ITERATIONS);
+        }
+        let mut evals: u64 = runs.iter().map(|r| r.evaluations).sum();
+        let (zd, c) = runs
+            .into_iter()
+            .filter(|r| r.cost.is_finite())
+            .min_by(|a, b| a.cost.total_cmp(&b.cost))
+            .map(|r| (r.z, r.cost))?;
         let steps: Vec<f64> = idx
             .iter()
             .map(|&i| {
@@ -163,7 +187,7 @@ pub(super) fn fit_family(
             (zd, c)
         };
         if !budget.exhausted() {
-            let (zp, cp, e) = uncertainty::polish(&res_d, &zd, 10);
+            let (zp, cp, e) = marquardt::polish(&res_d, &zd, 10);
             evals += e;
             if cp < c {
                 zd = zp;
@@ -223,7 +247,7 @@ pub(super) fn fit_family(
     // The joint polish, where the budget allows; then the best point seen.
     let _ = res(&z_joint);
     if !budget.exhausted() {
-        let _ = uncertainty::polish(&res, &z_joint, 8);
+        let _ = marquardt::polish(&res, &z_joint, 8);
     }
     let k = spec.len();
     let (z, r) = match seen.into_inner().unwrap_or_else(|e| e.into_inner()) {

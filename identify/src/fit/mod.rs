@@ -15,16 +15,20 @@
 //! 1. [`shots::measure`]: the measured side, once;
 //! 2. [`params::Spec`]: each family's parameters and their transforms;
 //! 3. [`start::starts`]: a grid over each family's curve, per direction;
-//! 4. [`search::nelder_mead`]: argmin's Nelder-Mead from the best starts;
+//! 4. [`marquardt`]: Levenberg-Marquardt takes the best starts down their
+//!    valleys (raced: eight iterations each, the best two on), and
+//!    [`search::nelder_mead`], argmin's Nelder-Mead, searches around the
+//!    best of them before Levenberg-Marquardt finds the bottom;
 //! 5. [`quantum`]: each fitted static level to the centre of its output
 //!    quantum, where the search's smooth cost is the rig's own;
-//! 6. [`uncertainty`]: a Levenberg-Marquardt polish, then intervals and
+//! 6. [`uncertainty`]: a joint Levenberg-Marquardt polish, then intervals and
 //!    identifiability from the Jacobian and the cost's own assumptions;
 //! 7. the family by the information criterion (AIC), and the chosen
 //!    family's intervals walked out along their valleys.
 
 mod evaluation;
 mod family;
+mod marquardt;
 mod objective;
 mod params;
 mod quantum;

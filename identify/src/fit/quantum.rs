@@ -12,11 +12,11 @@
 //! that direction's curve there; the best of them is the fit, and its cost
 //! is then the rig's own.
 
+use super::marquardt;
 use super::objective::{residuals, sum_sq, Shots};
 use super::params::{Kind, Spec};
 use super::search::Budget;
 use super::shots::Measured;
-use super::uncertainty;
 use crate::controller::Experiment;
 use crate::friction::Direction;
 
@@ -91,7 +91,7 @@ pub(crate) fn snap_levels(
                     residuals(m, exp, &model, Shots::Breaking(d), &searching)
                 };
                 let zd0: Vec<f64> = others.iter().map(|&i| zc[i]).collect();
-                let (zd, c_settled, _) = uncertainty::polish(&res, &zd0, SETTLE_ITERATIONS);
+                let (zd, c_settled, _) = marquardt::polish(&res, &zd0, SETTLE_ITERATIONS);
                 if c_settled < cost {
                     cost = c_settled;
                     zc = embed(&zd);

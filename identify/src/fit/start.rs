@@ -88,12 +88,26 @@ fn z_for(spec: &Spec, plus: &[f64; 5], minus: &[f64; 5]) -> Vec<f64> {
         .collect()
 }
 
+/// The grid points' indices, best first by one direction's score.
+fn ranked(scores: &[(f64, f64)], pick: fn(&(f64, f64)) -> f64) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..scores.len()).collect();
+    idx.sort_by(|&a, &b| pick(&scores[a]).total_cmp(&pick(&scores[b])));
+    idx
+}
+
 /// The best starts of `spec`'s family, best first: each direction's best
 /// grid point combined, then the runners-up. Returns the starts and the
 /// number of cost evaluations the scan spent.
 ///
-/// At most `limit` grid points are scored (every `n`-th, when the grid is
-/// larger), each only if `spend` grants it an evaluation.
+/// Every shape of the grid is scored at the level the breakaway readings
+/// point to, and only the best of them at the levels beside it: which
+/// shapes fit a trace hardly depends on a level a few per cent off, and
+/// scoring every shape at every level spent a third of an exponential
+/// search on its grid.
+///
+/// At most `limit` grid points are scored at the first level (every
+/// `n`-th, when the grid is larger), each only if `spend` grants it an
+/// evaluation.
 pub(crate) fn starts(
     m: &Measured,
     exp: &Experiment,
@@ -109,38 +123,57 @@ pub(crate) fn starts(
     } else {
         &FS_OFFSETS[..1]
     };
-    let full: Vec<[f64; 5]> = grid(spec.family)
-        .into_iter()
-        .flat_map(|p| offsets.iter().map(move |&o| [p[0], p[1], p[2], p[3], o]))
-        .collect();
-    let stride = full.len().div_ceil(limit.max(1)).max(1);
-    let g: Vec<[f64; 5]> = full.into_iter().step_by(stride).collect();
+    let shapes = grid(spec.family);
     let mut spent = 0u64;
-    let scores: Vec<(f64, f64)> = g
+    let mut score = |p: &[f64; 5]| -> (f64, f64) {
+        let z = z_for(spec, p, p);
+        if !spend() {
+            return (f64::INFINITY, f64::INFINITY);
+        }
+        spent += 1;
+        let Ok(model) = spec.model(&z) else {
+            return (f64::INFINITY, f64::INFINITY);
+        };
+        let half = |d| {
+            residuals(m, exp, &model, Shots::Breaking(d), stop)
+                .map_or(f64::INFINITY, |r| sum_sq(&r))
+        };
+        (half(Direction::Positive), half(Direction::Negative))
+    };
+    // Every shape at the level the readings point to, and the other levels
+    // for the shapes that score best there (per direction, twice as many
+    // as the starts), unless the grid is so small that scoring it whole
+    // costs no more.
+    let refined = 2 * count;
+    let offset_all = shapes.len() <= 2 * refined;
+    let first: Vec<[f64; 5]> = shapes
         .iter()
-        .map(|p| {
-            let z = z_for(spec, p, p);
-            if !spend() {
-                return (f64::INFINITY, f64::INFINITY);
-            }
-            spent += 1;
-            let Ok(model) = spec.model(&z) else {
-                return (f64::INFINITY, f64::INFINITY);
-            };
-            let half = |d| {
-                residuals(m, exp, &model, Shots::Breaking(d), stop)
-                    .map_or(f64::INFINITY, |r| sum_sq(&r))
-            };
-            (half(Direction::Positive), half(Direction::Negative))
+        .flat_map(|p| {
+            let n = if offset_all { offsets.len() } else { 1 };
+            offsets[..n]
+                .iter()
+                .map(move |&o| [p[0], p[1], p[2], p[3], o])
         })
         .collect();
-    let ranked = |pick: fn(&(f64, f64)) -> f64| {
-        let mut idx: Vec<usize> = (0..g.len()).collect();
-        idx.sort_by(|&a, &b| pick(&scores[a]).total_cmp(&pick(&scores[b])));
-        idx
-    };
-    let plus = ranked(|s| s.0);
-    let minus = ranked(|s| s.1);
+    let stride = first.len().div_ceil(limit.max(1)).max(1);
+    let mut g: Vec<[f64; 5]> = first.into_iter().step_by(stride).collect();
+    let mut scores: Vec<(f64, f64)> = g.iter().map(&mut score).collect();
+    if !offset_all {
+        let mut chosen = ranked(&scores, |s| s.0);
+        chosen.truncate(refined);
+        chosen.extend(ranked(&scores, |s| s.1).into_iter().take(refined));
+        chosen.sort_unstable();
+        chosen.dedup();
+        for i in chosen {
+            for &o in &offsets[1..] {
+                let p = [g[i][0], g[i][1], g[i][2], g[i][3], o];
+                scores.push(score(&p));
+                g.push(p);
+            }
+        }
+    }
+    let plus = ranked(&scores, |s| s.0);
+    let minus = ranked(&scores, |s| s.1);
     let out = (0..count.max(1))
         .map(|k| {
             let (a, b) = (plus[k.min(plus.len() - 1)], minus[k.min(minus.len() - 1)]);

@@ -48,66 +48,6 @@ pub(crate) fn jacobian(
     Some(j)
 }
 
-/// Levenberg-Marquardt steps from `z` on the residuals: the search's
-/// simplex stops where its costs agree to a tolerance; this finds the
-/// bottom of the valley it was in. Returns the point, its cost, and the
-/// evaluations spent.
-pub(crate) fn polish(
-    res: &dyn Fn(&[f64]) -> Option<Vec<f64>>,
-    z0: &[f64],
-    iterations: usize,
-) -> (Vec<f64>, f64, u64) {
-    let cost = |r: &[f64]| r.iter().map(|v| v * v).sum::<f64>();
-    let Some(mut r) = res(z0) else {
-        return (z0.to_vec(), f64::INFINITY, 1);
-    };
-    let mut z = z0.to_vec();
-    let mut c = cost(&r);
-    let mut evals = 1u64;
-    let mut lambda = 1e-3;
-    for _ in 0..iterations {
-        let Some(j) = jacobian(res, &z, r.len()) else {
-            break;
-        };
-        evals += 2 * z.len() as u64;
-        let jt = j.transpose();
-        let jtj = &jt * &j;
-        let g = &jt * DVector::from_column_slice(&r);
-        let mut improved = false;
-        for _ in 0..6 {
-            let mut a = jtj.clone();
-            for i in 0..z.len() {
-                a[(i, i)] += lambda * jtj[(i, i)].max(1e-12);
-            }
-            let Some(step) = a.lu().solve(&(-&g)) else {
-                lambda *= 10.0;
-                continue;
-            };
-            let zn: Vec<f64> = z
-                .iter()
-                .zip(step.iter())
-                .map(|(a, b)| (a + b.clamp(-2.0, 2.0)).clamp(-Z_SATURATED, Z_SATURATED))
-                .collect();
-            evals += 1;
-            if let Some(rn) = res(&zn) {
-                let cn = cost(&rn);
-                if cn < c {
-                    let gain = c - cn;
-                    (z, r, c) = (zn, rn, cn);
-                    lambda = (lambda * 0.3).max(1e-7);
-                    improved = gain > 1e-4 * c.max(1.0);
-                    break;
-                }
-            }
-            lambda *= 10.0;
-        }
-        if !improved {
-            break;
-        }
-    }
-    (z, c, evals)
-}
-
 /// What the intervals are computed from, at the best point.
 #[derive(Clone, Copy)]
 pub(crate) struct AtBest<'a> {
@@ -488,16 +428,9 @@ mod tests {
     }
 
     #[test]
-    fn polish_solves_a_linear_least_squares_problem() {
-        // r = A z - y, minimum at z = (1, -2).
+    fn the_jacobian_of_linear_residuals_is_their_matrix() {
         let res = |z: &[f64]| Some(vec![z[0] - 1.0, z[1] + 2.0, z[0] + z[1] + 1.0]);
-        let (z, c, _) = polish(&res, &[0.0, 0.0], 20);
-        assert!(
-            (z[0] - 1.0).abs() < 1e-4 && (z[1] + 2.0).abs() < 1e-4,
-            "{z:?}"
-        );
-        assert!(c < 1e-8);
-        let j = jacobian(&res, &z, 3).unwrap();
+        let j = jacobian(&res, &[1.0, -2.0], 3).unwrap();
         assert!((j[(2, 0)] - 1.0).abs() < 1e-9 && (j[(1, 0)]).abs() < 1e-9);
     }
 
