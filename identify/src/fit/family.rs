@@ -31,8 +31,9 @@ type Found = (Vec<usize>, Vec<f64>, u64, bool, u64);
 const START_ITERATIONS: usize = 15;
 /// ...of which every start takes this many...
 const RACE_ITERATIONS: usize = 8;
-/// ...and only this many of the best go on (val_01: 5168 → 4145
-/// evaluations in all). A shorter race loses: after three (or five)
+/// ...and only this many of the best go on (val_01: 5168 evaluations in
+/// all with every start run to the end, 4145 raced and with `start`'s
+/// smaller scan of the levels). A shorter race loses: after three (or five)
 /// iterations the start that ends lowest was not yet among the two (or
 /// three) lowest on seeds 11-13 of the exponential recovery sweep, whose
 /// fits then ended 15-56 higher in χ²; after eight the fits were those
