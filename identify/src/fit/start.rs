@@ -187,6 +187,70 @@ pub(crate) fn starts(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::fit::shots::ix;
+    use crate::fit::Objective;
+    use crate::friction::FrictionModel;
+    use crate::synthetic::{rig_trace, LoggerOptions};
+
+    #[test]
+    fn the_levels_beside_the_readings_are_scored_for_the_best_shapes_alone() {
+        let truth =
+            FrictionModel::exponential(1.744, -1.439, 0.35, -0.3, 0.02, -0.03, 4.0, 3.0, 0.0)
+                .unwrap();
+        let rig = Experiment::table_4_10();
+        let trace = rig_trace(
+            &truth,
+            &rig,
+            &LoggerOptions {
+                noise_m: 5e-5,
+                controller_noise_m: 7.5e-5,
+                skip_s: 30.0,
+                seed: 11,
+                ..LoggerOptions::new(60.0, 100.0)
+            },
+        )
+        .unwrap();
+        let exp = rig.with_initial_state(None).unwrap();
+        let obj = Objective::new(&trace, &exp).unwrap();
+        let m = &obj.measured;
+        let level = |d: Direction| m.readings[ix(d)].as_ref().unwrap().level_n(d.sign());
+        let fs = (level(Direction::Positive), level(Direction::Negative));
+        let spec = Spec::new(Family::Exponential, fs, true, 100.0, 0.0);
+        let count = 5;
+        let (found, spent) = starts(m, &exp, &spec, count, usize::MAX, &|| true, &Stop::NEVER);
+        let shapes = grid(Family::Exponential);
+        // Each shape once, and two more levels for at most twice the starts'
+        // count of best shapes per direction: not the whole grid's three.
+        assert!(spent as usize > shapes.len(), "{spent}");
+        assert!(
+            spent as usize <= shapes.len() + 2 * 2 * 2 * count,
+            "{spent}"
+        );
+        // The best point of the whole grid, per direction, is the best start.
+        let mut best = [(f64::INFINITY, Vec::new()), (f64::INFINITY, Vec::new())];
+        for p in &shapes {
+            for &o in &FS_OFFSETS {
+                let z = z_for(
+                    &spec,
+                    &[p[0], p[1], p[2], p[3], o],
+                    &[p[0], p[1], p[2], p[3], o],
+                );
+                let model = spec.model(&z).unwrap();
+                for d in [Direction::Positive, Direction::Negative] {
+                    let c = sum_sq(
+                        &residuals(m, &exp, &model, Shots::Breaking(d), &Stop::NEVER).unwrap(),
+                    );
+                    if c < best[ix(d)].0 {
+                        best[ix(d)] = (c, z.clone());
+                    }
+                }
+            }
+        }
+        for (i, p) in spec.params.iter().enumerate() {
+            let d = p.kind.direction();
+            assert_eq!(found[0][i], best[ix(d)].1[i], "{:?}", p.kind);
+        }
+    }
 
     #[test]
     fn every_family_has_a_grid_inside_its_bounds() {
