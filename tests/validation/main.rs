@@ -86,6 +86,9 @@ struct Score {
     intervals: usize,
     fit_chi2: f64,
     truth_chi2: f64,
+    /// The truth's largest chi-square per residual over the shots (the
+    /// slips and the start-up) of its own evaluation.
+    truth_worst_shot: f64,
     /// The 95 % threshold of the fit's own cost.
     threshold: f64,
 }
@@ -203,6 +206,17 @@ fn score(case: &str) -> Score {
         intervals,
         fit_chi2,
         truth_chi2: num(&e, &["chi2"]),
+        truth_worst_shot: e["groups"]
+            .as_array()
+            .expect("an evaluation has its groups")
+            .iter()
+            .filter(|g| {
+                g["kind"]
+                    .as_str()
+                    .is_some_and(|k| k.starts_with("slip") || k == "start_up")
+            })
+            .map(|g| num(g, &["chi2"]) / num(g, &["count"]))
+            .fold(0.0, f64::max),
         threshold: num(&out, &["goodness", "interval_delta_chi2"]),
     }
 }
@@ -258,6 +272,18 @@ fn the_search_finds_the_best_point_of_its_own_cost_on_every_case() {
             s.threshold
         );
     }
+}
+
+/// val_08's start-up overshoots and stops for 40 ms, less than its
+/// derivative filter (8 samples) takes to forget the approach. A shot
+/// started from that stop, with the controller taken for settled, put the
+/// true model's rest 3 quanta off (chi-square 3.9 per residual on that slip,
+/// 457 of the truth's 569 above the fit's). The start-up's shot runs on
+/// through such a stop now.
+#[test]
+fn a_stop_too_short_to_settle_the_controller_starts_no_shot() {
+    let s = case("val_08");
+    assert!(s.truth_worst_shot < 2.0, "{s:#?}");
 }
 
 #[test]

@@ -411,7 +411,9 @@ pub(crate) fn align(m: &Measured, shot: &Shot, path: &Path) -> (f64, Vec<f64>) {
     let tau0 = match shot.start {
         ShotStart::Known => 0.0,
         ShotStart::Breakaway { .. } => {
-            let dir = (shot.rest_x_m - path.x[0]).signum();
+            // Towards the first slip's midpoint: a shot that runs on
+            // through a short stop may come to rest on the far side.
+            let dir = (shot.mid_x_m - path.x[0]).signum();
             let s_mid = path
                 .crossing(shot.mid_x_m, dir)
                 .or_else(|| path.crossing(0.5 * (path.x[0] + path.rest_x_m()), dir))

@@ -181,6 +181,42 @@ fn crossing(t: &[f64], x: &[f64], from: usize, to: usize, level: f64, dir: f64) 
 /// far enough for the slip's path to rise out of the position noise.
 const SHOT_MIN_JUMP_TOLS: f64 = 4.0;
 
+/// What the controller's filters may still remember of the motion that
+/// ended in a stick when a shot starts from it (a fraction of it at the
+/// stop).
+const FILTER_MEMORY: f64 = 0.01;
+
+/// How long a stick must last before a shot may start from it (s): long
+/// enough for the slowest of the sampled controller's filters (first
+/// order, `N` samples per time constant, SPEC §3) to forget the approach
+/// down to [`FILTER_MEMORY`].
+///
+/// A shot starts with the controller at rest, its integral read from the
+/// force at breakaway less `Kp e`. A stick shorter than that still carries
+/// the approach's filtered derivative in the force, so the integral the
+/// shot infers is off by it, and the slip comes to rest `ΔD / Kp` away
+/// from where the rig's does. On val_08, a stop of 40 ms at the start-up's
+/// overshoot (its derivative filter: 8 samples, 40 ms) put the true
+/// model's rest 0.7 mm (3 quanta) off and cost it 457 in χ², of its 569
+/// above the fit's.
+pub(crate) fn settle_s(exp: &Experiment) -> f64 {
+    match exp.controller.implementation {
+        crate::controller::Implementation::Sampled {
+            rate_hz,
+            position_filter_samples,
+            derivative_filter_samples,
+        } => {
+            let n = position_filter_samples.max(derivative_filter_samples);
+            if n <= 0.0 {
+                return 0.0;
+            }
+            let periods = (FILTER_MEMORY.ln() / (n / (1.0 + n)).ln()).ceil();
+            periods / rate_hz
+        }
+        crate::controller::Implementation::Continuous { .. } => 0.0,
+    }
+}
+
 pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Measured {
     let (t, x) = (trace.t_s(), trace.x_m());
     let n = t.len();
@@ -188,6 +224,7 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
     let sigma_x_m = a.noise_m.max(q / 12f64.sqrt()).max(1e-7);
     let tail = tail_samples(a.log_interval_s);
     let min_jump = SHOT_MIN_JUMP_TOLS * a.rest_tolerance_m;
+    let settle = settle_s(exp);
     let mut shots = Vec::new();
     let sticks = &a.sticks;
 
@@ -215,8 +252,26 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
         }
     }
 
-    for w in sticks[from_stick..].windows(2) {
+    // The stick the last shot came to rest in, by index.
+    let mut ended_at = (!shots.is_empty()).then_some(from_stick);
+    for (j, w) in sticks[from_stick..].windows(2).enumerate() {
         let (s, next) = (&w[0], &w[1]);
+        let here = from_stick + j;
+        if s.dwell_s < settle {
+            // Too short a stop to start from: the shot that came to rest
+            // in it runs on through it, the controller's state and all, to
+            // the next rest. (Left out, the start-up's overshoot on val_08
+            // took the fastest slip of the trace with it, and the curve's
+            // fit at speed went 0.5 → 4.2 % of Fs off.)
+            if ended_at == Some(here) {
+                if let Some(last) = shots.last_mut() {
+                    last.last = (next.start_index + tail).min(next.end_index + 1).min(n);
+                    last.rest_x_m = next.x_m;
+                    ended_at = Some(here + 1);
+                }
+            }
+            continue;
+        }
         let Some(force) = s.breakaway_force_n else {
             continue;
         };
@@ -250,6 +305,7 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
             continue;
         };
         let fr = ramp(t, trace.u_n(), first, s.end_index);
+        ended_at = Some(here + 1);
         shots.push(Shot {
             start: ShotStart::Breakaway {
                 x_m: s.x_m,
@@ -389,14 +445,23 @@ pub(crate) fn first_passage_bias_n(sigma_n: f64, step_n: f64) -> f64 {
 /// Breakaway readings of the level of direction `d` (from sticks on the
 /// other side of the reference), with the standard error of their mean.
 fn readings(a: &TraceAnalysis, exp: &Experiment, d: Direction) -> Option<Readings> {
-    let sticks: Vec<(f64, f64)> = a
-        .sticks
-        .iter()
-        .filter_map(|s: &Stick| {
-            let f = s.breakaway_force_n?;
-            (f * d.sign() > 0.0).then_some((s.x_m, f))
-        })
-        .collect();
+    // A stop too short for the controller to settle reads the approach's
+    // derivative along with the level (see [`settle_s`]): such readings
+    // count only where the trace has no other.
+    let towards = |settled: bool| -> Vec<(f64, f64)> {
+        a.sticks
+            .iter()
+            .filter(|s| !settled || s.dwell_s >= settle_s(exp))
+            .filter_map(|s: &Stick| {
+                let f = s.breakaway_force_n?;
+                (f * d.sign() > 0.0).then_some((s.x_m, f))
+            })
+            .collect()
+    };
+    let mut sticks = towards(true);
+    if sticks.is_empty() {
+        sticks = towards(false);
+    }
     if sticks.is_empty() {
         return None;
     }
@@ -437,6 +502,28 @@ mod tests {
         // about sqrt(2 ln n) sigma (n = 100 tries within a sigma: ~2.5-3).
         let b = first_passage_bias_n(0.01, 0.0001);
         assert!(b > 0.02 && b < 0.035, "{b}");
+    }
+
+    #[test]
+    fn a_stick_settles_the_controller_once_its_slowest_filter_forgets() {
+        // Eight samples per time constant: (8/9)^40 = 0.9 % < 1 % < (8/9)^39.
+        let mut exp = Experiment::table_4_10();
+        exp.controller.implementation = crate::controller::Implementation::Sampled {
+            rate_hz: 200.0,
+            position_filter_samples: 2.0,
+            derivative_filter_samples: 8.0,
+        };
+        assert!(
+            (settle_s(&exp) - 40.0 / 200.0).abs() < 1e-12,
+            "{}",
+            settle_s(&exp)
+        );
+        exp.controller.implementation = crate::controller::Implementation::Sampled {
+            rate_hz: 200.0,
+            position_filter_samples: 0.0,
+            derivative_filter_samples: 0.0,
+        };
+        assert_eq!(settle_s(&exp), 0.0);
     }
 
     #[test]
