@@ -86,9 +86,6 @@ struct Score {
     intervals: usize,
     fit_chi2: f64,
     truth_chi2: f64,
-    /// The truth's largest chi-square per residual over the shots (the
-    /// slips and the start-up) of its own evaluation.
-    truth_worst_shot: f64,
     /// The 95 % threshold of the fit's own cost.
     threshold: f64,
 }
@@ -206,17 +203,6 @@ fn score(case: &str) -> Score {
         intervals,
         fit_chi2,
         truth_chi2: num(&e, &["chi2"]),
-        truth_worst_shot: e["groups"]
-            .as_array()
-            .expect("an evaluation has its groups")
-            .iter()
-            .filter(|g| {
-                g["kind"]
-                    .as_str()
-                    .is_some_and(|k| k.starts_with("slip") || k == "start_up")
-            })
-            .map(|g| num(g, &["chi2"]) / num(g, &["count"]))
-            .fold(0.0, f64::max),
         threshold: num(&out, &["goodness", "interval_delta_chi2"]),
     }
 }
@@ -282,8 +268,39 @@ fn the_search_finds_the_best_point_of_its_own_cost_on_every_case() {
 /// through such a stop now.
 #[test]
 fn a_stop_too_short_to_settle_the_controller_starts_no_shot() {
-    let s = case("val_08");
-    assert!(s.truth_worst_shot < 2.0, "{s:#?}");
+    let file = |ext: &str| data().join(format!("val_08{ext}"));
+    let truth: Value =
+        serde_json::from_str(&std::fs::read_to_string(file(".truth.json")).unwrap()).unwrap();
+    let model_file = std::env::temp_dir().join(format!(
+        "stickslip-validation-{}-val_08-truth.json",
+        std::process::id()
+    ));
+    std::fs::write(&model_file, truth["model"].to_string()).unwrap();
+    let e = stickslip(&[
+        "evaluate",
+        "--trace",
+        file(".csv").to_str().unwrap(),
+        "--meta",
+        file(".meta.json").to_str().unwrap(),
+        "--model",
+        model_file.to_str().unwrap(),
+        "--json",
+    ]);
+    let _ = std::fs::remove_file(&model_file);
+    // The true model's chi-square per residual, shot by shot (the slips
+    // and the start-up): 0.3-1.2 on val_08's settled shots.
+    let worst = e["groups"]
+        .as_array()
+        .expect("an evaluation has its groups")
+        .iter()
+        .filter(|g| {
+            g["kind"]
+                .as_str()
+                .is_some_and(|k| k.starts_with("slip") || k == "start_up")
+        })
+        .map(|g| (num(g, &["chi2"]) / num(g, &["count"]), g["label"].clone()))
+        .fold((0.0, Value::Null), |a, b| if b.0 > a.0 { b } else { a });
+    assert!(worst.0 < 2.0, "{worst:?}");
 }
 
 #[test]
