@@ -19,6 +19,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::OnceLock;
 
 use serde_json::Value;
@@ -97,6 +98,31 @@ impl Score {
     }
 }
 
+/// `stickslip evaluate --json` of a model document on a case's trace.
+fn evaluate(case: &str, model: &Value) -> Value {
+    let file = |suffix: &str| data().join(format!("{case}{suffix}"));
+    // One file per call: the tests run side by side, on the same cases.
+    static CALLS: AtomicUsize = AtomicUsize::new(0);
+    let model_file = std::env::temp_dir().join(format!(
+        "stickslip-validation-{}-{case}-{}.json",
+        std::process::id(),
+        CALLS.fetch_add(1, Ordering::Relaxed)
+    ));
+    std::fs::write(&model_file, model.to_string()).unwrap();
+    let e = stickslip(&[
+        "evaluate",
+        "--trace",
+        file(".csv").to_str().unwrap(),
+        "--meta",
+        file(".meta.json").to_str().unwrap(),
+        "--model",
+        model_file.to_str().unwrap(),
+        "--json",
+    ]);
+    let _ = std::fs::remove_file(&model_file);
+    e
+}
+
 fn score(case: &str) -> Score {
     let d = data();
     let file = |suffix: &str| d.join(format!("{case}{suffix}"));
@@ -162,10 +188,6 @@ fn score(case: &str) -> Score {
     }
     // The truth's cost on the fit's own objective (its curves at the fit's
     // levels where those are fixed).
-    let model_file = std::env::temp_dir().join(format!(
-        "stickslip-validation-{}-{case}.json",
-        std::process::id()
-    ));
     // With the static levels fixed from the sticking limits, the search's
     // own space holds the truth's curves at those levels, not the truth's
     // levels: that is the point to compare with.
@@ -178,18 +200,7 @@ fn score(case: &str) -> Score {
             }
         }
     }
-    std::fs::write(&model_file, truth_in_space.to_string()).unwrap();
-    let e = stickslip(&[
-        "evaluate",
-        "--trace",
-        &trace,
-        "--meta",
-        &meta,
-        "--model",
-        model_file.to_str().unwrap(),
-        "--json",
-    ]);
-    let _ = std::fs::remove_file(&model_file);
+    let e = evaluate(case, &truth_in_space);
     let fit_chi2 = num(&out, &["goodness", "chi2"]);
     Score {
         case: case.to_string(),
@@ -268,25 +279,10 @@ fn the_search_finds_the_best_point_of_its_own_cost_on_every_case() {
 /// through such a stop now.
 #[test]
 fn a_stop_too_short_to_settle_the_controller_starts_no_shot() {
-    let file = |ext: &str| data().join(format!("val_08{ext}"));
     let truth: Value =
-        serde_json::from_str(&std::fs::read_to_string(file(".truth.json")).unwrap()).unwrap();
-    let model_file = std::env::temp_dir().join(format!(
-        "stickslip-validation-{}-val_08-truth.json",
-        std::process::id()
-    ));
-    std::fs::write(&model_file, truth["model"].to_string()).unwrap();
-    let e = stickslip(&[
-        "evaluate",
-        "--trace",
-        file(".csv").to_str().unwrap(),
-        "--meta",
-        file(".meta.json").to_str().unwrap(),
-        "--model",
-        model_file.to_str().unwrap(),
-        "--json",
-    ]);
-    let _ = std::fs::remove_file(&model_file);
+        serde_json::from_str(&std::fs::read_to_string(data().join("val_08.truth.json")).unwrap())
+            .unwrap();
+    let e = evaluate("val_08", &truth["model"]);
     // The true model's chi-square per residual, shot by shot (the slips
     // and the start-up): 0.3-1.2 on val_08's settled shots.
     let worst = e["groups"]

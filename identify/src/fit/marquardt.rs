@@ -22,6 +22,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use super::objective::sum_sq;
 use super::params::Z_SATURATED;
 use super::uncertainty::jacobian;
 
@@ -44,10 +45,6 @@ pub(crate) struct Descent {
     /// Whether it has stopped: an iteration that gained too little, a
     /// Jacobian that could not be taken, or no point to start from.
     pub done: bool,
-}
-
-fn sum_sq(r: &[f64]) -> f64 {
-    r.iter().map(|v| v * v).sum()
 }
 
 impl Descent {
@@ -107,13 +104,17 @@ impl Descent {
                 self.lambda *= 10.0;
                 continue;
             };
-            if self.accept(zn.clone(), rn.clone()) {
+            let cn = sum_sq(&rn);
+            if cn < self.cost {
+                self.move_to(zn, rn, cn);
                 return;
             }
             if let Some(zc) = self.bent(&j, &jt, &lu, &zn, &rn) {
                 self.evaluations += 1;
                 if let Some(rc) = res(&zc) {
-                    if self.accept(zc, rc) {
+                    let cc = sum_sq(&rc);
+                    if cc < self.cost {
+                        self.move_to(zc, rc, cc);
                         return;
                     }
                 }
@@ -123,18 +124,13 @@ impl Descent {
         self.done = true;
     }
 
-    /// Moves to `zn` where it lowers the cost; stops the descent where the
-    /// gain was too small to go on for.
-    fn accept(&mut self, zn: Vec<f64>, rn: Vec<f64>) -> bool {
-        let cn = sum_sq(&rn);
-        if !(cn < self.cost) {
-            return false;
-        }
+    /// Moves to `zn` (residuals `rn`, cost `cn`, lower than the cost here);
+    /// stops the descent where the gain was too small to go on for.
+    fn move_to(&mut self, zn: Vec<f64>, rn: Vec<f64>, cn: f64) {
         let gain = self.cost - cn;
         (self.z, self.r, self.cost) = (zn, rn, cn);
         self.lambda = (self.lambda * 0.3).max(1e-7);
         self.done = gain <= 1e-4 * self.cost.max(1.0);
-        true
     }
 
     /// The refused step `zn - z` bent by the valley's curvature along it,
@@ -261,7 +257,9 @@ mod tests {
                 let step = a.lu().solve(&(-&g)).expect("regular");
                 let zn: Vec<f64> = self.z.iter().zip(step.iter()).map(|(a, b)| a + b).collect();
                 let rn = res(&zn).expect("defined everywhere");
-                if self.accept(zn, rn) {
+                let cn = sum_sq(&rn);
+                if cn < self.cost {
+                    self.move_to(zn, rn, cn);
                     return;
                 }
                 self.lambda *= 10.0;

@@ -448,10 +448,11 @@ fn readings(a: &TraceAnalysis, exp: &Experiment, d: Direction) -> Option<Reading
     // A stop too short for the controller to settle reads the approach's
     // derivative along with the level (see [`settle_s`]): such readings
     // count only where the trace has no other.
+    let settle = settle_s(exp);
     let towards = |settled: bool| -> Vec<(f64, f64)> {
         a.sticks
             .iter()
-            .filter(|s| !settled || s.dwell_s >= settle_s(exp))
+            .filter(|s| !settled || s.dwell_s >= settle)
             .filter_map(|s: &Stick| {
                 let f = s.breakaway_force_n?;
                 (f * d.sign() > 0.0).then_some((s.x_m, f))
