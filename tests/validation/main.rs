@@ -299,6 +299,33 @@ fn a_stop_too_short_to_settle_the_controller_starts_no_shot() {
     assert!(worst.0 < 2.0, "{worst:?}");
 }
 
+/// A model at the fit's own bound (`v0 = 1e-4`, the narrowest drop it
+/// allows) that stops from a speed of ten `v0` within one period, in
+/// val_02's start-up: its simulation went infinite and its chi-square
+/// came out as null, a point the search then could neither score nor
+/// leave behind.
+#[test]
+fn the_narrowest_drop_the_fit_allows_is_simulated_to_a_finite_cost() {
+    let model = serde_json::json!({
+        "family": "exponential",
+        "fs_plus_n": 1.893, "fs_minus_n": -1.258, "alpha_mps": 0.0,
+        "slip_plus": {"f0_n": 1.893, "df_n": 0.00095, "v0_mps": 0.0001, "b_nspm": 1.622},
+        "slip_minus": {"f0_n": -1.258, "df_n": -0.733, "v0_mps": -1.931, "b_nspm": 1.964}
+    });
+    let e = evaluate("val_02", &model);
+    assert!(
+        e["chi2"].as_f64().is_some_and(f64::is_finite),
+        "{}",
+        e["chi2"]
+    );
+    for g in e["groups"]
+        .as_array()
+        .expect("an evaluation has its groups")
+    {
+        assert!(g["chi2"].as_f64().is_some_and(f64::is_finite), "{g}");
+    }
+}
+
 #[test]
 fn ninety_percent_of_the_identifiable_intervals_contain_the_truth() {
     let covered: usize = scores().iter().map(|s| s.covered).sum();

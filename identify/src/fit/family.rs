@@ -62,6 +62,11 @@ pub(super) fn fit_family(
     let seen: Mutex<Option<Seen>> = Mutex::new(None);
     let keep = |z: &[f64], r: &[f64]| {
         let c = sum_sq(r);
+        // A point the simulator could not score is no best point: were it
+        // kept first, nothing would compare below it.
+        if !c.is_finite() {
+            return;
+        }
         let mut b = seen.lock().unwrap_or_else(|e| e.into_inner());
         if b.as_ref().is_none_or(|b| c < b.0) {
             *b = Some((c, z.to_vec(), r.to_vec()));
@@ -139,7 +144,10 @@ pub(super) fn fit_family(
             }
         };
         // The starts race: a few iterations each, then the best of them on
-        // to the bottom of their valleys.
+        // to the bottom of their valleys. Their Jacobians are forward
+        // differences, half the evaluations of central ones (val_01: 4145
+        // evaluations in all → 3127), and enough to find the way down; the
+        // polishes after them, which find the bottom, take central ones.
         let mut runs: Vec<marquardt::Descent> = Vec::with_capacity(from.len());
         for z0 in from {
             if budget.exhausted() {
@@ -147,6 +155,7 @@ pub(super) fn fit_family(
             }
             let zd0: Vec<f64> = idx.iter().map(|&i| z0[i]).collect();
             let mut run = marquardt::Descent::start(&res_d, &zd0);
+            run.differences = marquardt::Differences::Forward;
             run.run(&res_d, RACE_ITERATIONS);
             runs.push(run);
         }

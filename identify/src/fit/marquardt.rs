@@ -24,7 +24,7 @@ use nalgebra::{DMatrix, DVector};
 
 use super::objective::sum_sq;
 use super::params::Z_SATURATED;
-use super::uncertainty::jacobian;
+use super::uncertainty::{forward_jacobian, jacobian};
 
 /// The largest share of the step that the bend may make: the
 /// acceleration's norm against the velocity's, `‖a‖ / ‖v‖ ≤ α / 2`.
@@ -45,6 +45,20 @@ pub(crate) struct Descent {
     /// Whether it has stopped: an iteration that gained too little, a
     /// Jacobian that could not be taken, or no point to start from.
     pub done: bool,
+    /// How its Jacobians are taken.
+    pub differences: Differences,
+}
+
+/// How a [`Descent`] takes its Jacobians.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Differences {
+    /// One evaluation a parameter, from the residuals at hand: what
+    /// Levenberg-Marquardt needs to find its way down a valley (MINPACK's
+    /// `lmdif` takes no other), at half the cost.
+    Forward,
+    /// Two a parameter, to second order: where the bottom is to be found
+    /// to the last few tenths of chi-square.
+    Central,
 }
 
 impl Descent {
@@ -58,6 +72,7 @@ impl Descent {
             r: r.unwrap_or_default(),
             lambda: 1e-3,
             evaluations: 1,
+            differences: Differences::Central,
         }
     }
 
@@ -75,11 +90,15 @@ impl Descent {
     /// lowers the cost.
     fn iterate(&mut self, res: &dyn Fn(&[f64]) -> Option<Vec<f64>>) {
         let k = self.z.len();
-        let Some(j) = jacobian(res, &self.z, self.r.len()) else {
+        let (j, spent) = match self.differences {
+            Differences::Forward => (forward_jacobian(res, &self.z, &self.r), k),
+            Differences::Central => (jacobian(res, &self.z, self.r.len()), 2 * k),
+        };
+        let Some(j) = j else {
             self.done = true;
             return;
         };
-        self.evaluations += 2 * k as u64;
+        self.evaluations += spent as u64;
         let jt = j.transpose();
         let jtj = &jt * &j;
         let g = &jt * DVector::from_column_slice(&self.r);
@@ -230,6 +249,28 @@ mod tests {
         once.run(&banana, 8);
         assert_eq!(staged.z, once.z);
         assert_eq!(staged.evaluations, once.evaluations);
+    }
+
+    #[test]
+    fn a_forward_descent_spends_one_evaluation_a_parameter_on_its_jacobian() {
+        // Linear residuals: forward differences are exact, and one
+        // Gauss-Newton step (the damping all but nil) lands on the
+        // minimum at z = (1, -2).
+        let res = |z: &[f64]| Some(vec![z[0] - 1.0, z[1] + 2.0, z[0] + z[1] + 1.0]);
+        let mut forward = Descent::start(&res, &[0.0, 0.0]);
+        forward.differences = Differences::Forward;
+        forward.run(&res, 1);
+        let mut central = Descent::start(&res, &[0.0, 0.0]);
+        central.run(&res, 1);
+        // The start, the Jacobian, the step.
+        assert_eq!(forward.evaluations, 1 + 2 + 1);
+        assert_eq!(central.evaluations, 1 + 4 + 1);
+        for d in [&forward, &central] {
+            assert!(
+                (d.z[0] - 1.0).abs() < 1e-2 && (d.z[1] + 2.0).abs() < 1e-2,
+                "{d:?}"
+            );
+        }
     }
 
     #[test]

@@ -48,6 +48,31 @@ pub(crate) fn jacobian(
     Some(j)
 }
 
+/// The Jacobian of `res` at `z` by forward differences from the residuals
+/// there, `r0`: one evaluation a parameter, first order in the step.
+/// `None` where a residual vector changes length.
+pub(crate) fn forward_jacobian(
+    res: &dyn Fn(&[f64]) -> Option<Vec<f64>>,
+    z: &[f64],
+    r0: &[f64],
+) -> Option<DMatrix<f64>> {
+    let (n, k) = (r0.len(), z.len());
+    let mut j = DMatrix::zeros(n, k);
+    let mut zp = z.to_vec();
+    for c in 0..k {
+        zp[c] = z[c] + H;
+        let rp = res(&zp)?;
+        zp[c] = z[c];
+        if rp.len() != n {
+            return None;
+        }
+        for r in 0..n {
+            j[(r, c)] = (rp[r] - r0[r]) / H;
+        }
+    }
+    Some(j)
+}
+
 /// What the intervals are computed from, at the best point.
 #[derive(Clone, Copy)]
 pub(crate) struct AtBest<'a> {

@@ -177,6 +177,9 @@ pub struct Plant {
 const MAX_TRANSITIONS: usize = 16;
 /// `h L` of the exponential slip's longest step.
 const MAX_HL: f64 = 0.15;
+/// The most a decelerating step of the exponential slip may slow the mass,
+/// in units of `v0`: the decay then changes by at most `e^0.5` a step.
+const MAX_SLOWING: f64 = 0.5;
 /// Cap on the RK4 steps of one interval (the stiffest curve the fit allows
 /// needs a few hundred).
 const MAX_RK4_STEPS: usize = 10_000;
@@ -429,12 +432,19 @@ impl Plant {
             let decay = (-w * c.inv_v0).exp();
             let lip = (c.b + c.df * c.inv_v0 * decay) * self.inv_m;
             let k1 = (up - c.force_decayed(w, decay)) * self.inv_m;
+            // A decelerating step also may not slow the mass by more than
+            // a share of v0: the curve changes over speeds of that order,
+            // and a stage carried further reads the decay far from where
+            // the step began, past w = 0 where `e^(-w/v0)` is unbounded (a
+            // stop within one period at v0 = 1e-4 read 1e21 N and left the
+            // state infinite).
+            let slowing = -k1 * left * c.inv_v0;
             // Equal steps over what is left rather than one short last step;
             // mostly one is enough, and that needs no division to say so.
-            let hs = if lip * left <= MAX_HL {
+            let hs = if lip * left <= MAX_HL && slowing <= MAX_SLOWING {
                 left
             } else {
-                left / (left * lip / MAX_HL).ceil()
+                left / (left * lip / MAX_HL).max(slowing / MAX_SLOWING).ceil()
             };
             let series = Series::new(c, decay, k1, self.inv_m);
             let by_series = series.holds_over(hs);
@@ -580,11 +590,15 @@ mod tests {
     /// the rig can see, with val_01's quanta: the position within a
     /// thousandth of its 0.245 mm quantum, the slipping force that the
     /// velocity implies within half of its 3.7 mN force quantum, and the
-    /// instant of a stick within a five-thousandth of the period.
+    /// instant of a stick within a five-thousandth of the period. The
+    /// narrowest drop the fit allows (`v0 = 1e-4`) stops within a period
+    /// from speeds of many `v0`: a stage of a step sized to the curve's
+    /// slope alone read the drop past `w = 0`, where it is unbounded, and
+    /// the state went infinite.
     #[test]
     fn a_viscous_exponential_slip_follows_a_fine_reference() {
         let (f0, df, m, period) = (1.6, 0.8, 0.8, 0.005);
-        for &v0 in &[1e-3, 1e-2] {
+        for &v0 in &[1e-4, 1e-3, 1e-2] {
             for &b in &[0.5, 5.0, 20.0] {
                 for &(u, w_start) in &[
                     (1.6005, 0.0),
