@@ -31,13 +31,13 @@ type Found = (Vec<usize>, Vec<f64>, u64, bool, u64);
 const START_ITERATIONS: usize = 15;
 /// ...of which every start takes this many...
 const RACE_ITERATIONS: usize = 8;
-/// ...and only this many of the best go on (val_01: 5168 evaluations in
-/// all with every start run to the end, 4145 raced and with `start`'s
-/// smaller scan of the levels). A shorter race loses: after three (or five)
-/// iterations the start that ends lowest was not yet among the two (or
-/// three) lowest on seeds 11-13 of the exponential recovery sweep, whose
-/// fits then ended 15-56 higher in χ²; after eight the fits were those
-/// of every start run to the end.
+/// ...and only this many of the best go on (val_01, with central
+/// differences throughout: 5168 evaluations in all with every start run to
+/// the end, 4145 raced and with `start`'s smaller scan of the levels). A
+/// shorter race loses: after three (or five) iterations the start that
+/// ends lowest was not yet among the two (or three) lowest on seeds 11-13
+/// of the exponential recovery sweep, whose fits then ended 15-56 higher
+/// in χ²; after eight the fits were those of every start run to the end.
 const RACE_FINALISTS: usize = 2;
 
 /// One family's search: grid, Nelder-Mead from the best starts, polish,
@@ -145,9 +145,10 @@ pub(super) fn fit_family(
         };
         // The starts race: a few iterations each, then the best of them on
         // to the bottom of their valleys. Their Jacobians are forward
-        // differences, half the evaluations of central ones (val_01: 4145
-        // evaluations in all → 3127), and enough to find the way down; the
-        // polishes after them, which find the bottom, take central ones.
+        // differences, half the evaluations of central ones (val_01's whole
+        // fit: 3127 evaluations, 4145 with central ones), and enough to
+        // find the way down; the polishes after them, which find the
+        // bottom, take central ones.
         let mut runs: Vec<marquardt::Descent> = Vec::with_capacity(from.len());
         for z0 in from {
             if budget.exhausted() {

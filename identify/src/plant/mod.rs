@@ -436,7 +436,7 @@ impl Plant {
             // a share of v0: the curve changes over speeds of that order,
             // and a stage carried further reads the decay far from where
             // the step began, past w = 0 where `e^(-w/v0)` is unbounded (a
-            // stop within one period at v0 = 1e-4 read 1e21 N and left the
+            // stop within one period from ten v0, at v0 = 1e-4, left the
             // state infinite).
             let slowing = -k1 * left * c.inv_v0;
             // Equal steps over what is left rather than one short last step;
