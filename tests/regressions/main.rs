@@ -8,9 +8,13 @@
 //! simulated log disagreed with that of the noisy measured one, and the fit
 //! chased the difference.
 //!
-//! The last: an `auto` fit whose evaluation budget binds came out different
+//! Then: an `auto` fit whose evaluation budget binds came out different
 //! from run to run, the threads' timing deciding which family the shared
 //! cap cut (found by the service's chaos test, which re-runs killed fits).
+//!
+//! The last: an exponential drop as narrow as the fit allows, stopping
+//! within one controller period, left the simulated state infinite and the
+//! cost NaN (found by the search, which reached such a point on val_02).
 
 use identify::controller::Experiment;
 use identify::friction::FrictionModel;
@@ -238,5 +242,47 @@ fn an_auto_fit_cut_by_its_budget_is_the_same_every_run() {
         assert_eq!(again.cost, first.cost);
         assert_eq!(again.evaluations, first.evaluations);
         assert_eq!(again.candidates, first.candidates);
+    }
+}
+
+/// Every exponential model within the fit's own ranges (drops from 0.01 %
+/// to 90 % of the level, `v0` from the fit's 1e-4 bound to 1 m/s, viscous
+/// slopes up to 20 N·s/m) is scored finitely on a start-up and on a limit cycle. A
+/// drop of `v0 = 1e-4` that stops within a period from many `v0` read its
+/// exponential past `w = 0`, where it is unbounded.
+#[test]
+fn every_model_within_the_fits_ranges_is_scored_finitely() {
+    use rand::{Rng, SeedableRng};
+    let truth = FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0).unwrap();
+    let start_up = Experiment::table_4_10();
+    let on_cycle = Experiment::table_4_10().with_initial_state(None).unwrap();
+    let log = |skip_s: f64| LoggerOptions {
+        noise_m: 5e-5,
+        controller_noise_m: 7.5e-5,
+        skip_s,
+        seed: 11,
+        ..LoggerOptions::new(30.0, 100.0)
+    };
+    let cases = [
+        (rig_trace(&truth, &start_up, &log(0.0)).unwrap(), start_up),
+        (rig_trace(&truth, &start_up, &log(30.0)).unwrap(), on_cycle),
+    ];
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
+    // Log-uniform drops and speeds: the step that failed was on a small drop
+    // (1 mN) over the narrowest speed, whose slope did not shorten it.
+    let mut side = |fs: f64| {
+        let df = 0.9 * fs * 10f64.powf(rng.gen_range(-4.0..0.0));
+        let v0 = 10f64.powf(rng.gen_range(-4.0..0.0));
+        (df, v0, rng.gen_range(0.0..20.0))
+    };
+    for k in 0..200 {
+        let (fp, fm) = (1.744, -1.439);
+        let (dp, vp, bp) = side(fp);
+        let (dm, vm, bm) = side(-fm);
+        let model = FrictionModel::exponential(fp, fm, dp, -dm, vp, -vm, bp, bm, 0.0).unwrap();
+        for (trace, exp) in &cases {
+            let e = identify::fit::evaluate(trace, exp, &model).unwrap();
+            assert!(e.chi2.is_finite(), "model {k}: {model:?} scores {}", e.chi2);
+        }
     }
 }
