@@ -296,6 +296,7 @@ fn a_stop_too_short_to_settle_the_controller_starts_no_shot() {
         })
         .map(|g| (num(g, &["chi2"]) / num(g, &["count"]), g["label"].clone()))
         .fold((0.0, Value::Null), |a, b| if b.0 > a.0 { b } else { a });
+    assert!(!worst.1.is_null(), "val_08's evaluation has no shots");
     assert!(worst.0 < 2.0, "{worst:?}");
 }
 

@@ -223,6 +223,8 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
     let q = exp.quantization.position_m;
     let sigma_x_m = a.noise_m.max(q / 12f64.sqrt()).max(1e-7);
     let tail = tail_samples(a.log_interval_s);
+    // A window ends a few samples into the stick its slip comes to rest in.
+    let window_end = |rest: &Stick| (rest.start_index + tail).min(rest.end_index + 1).min(n);
     let min_jump = SHOT_MIN_JUMP_TOLS * a.rest_tolerance_m;
     let settle = settle_s(exp);
     let mut shots = Vec::new();
@@ -233,7 +235,7 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
     if let Some(init) = exp.initial_state {
         if let Some(k) = sticks.iter().position(|s| s.start_index > 0) {
             let s = &sticks[k];
-            let last = (s.start_index + tail).min(s.end_index + 1).min(n);
+            let last = window_end(s);
             let mid_x = 0.5 * (init.x_m + s.x_m);
             let dir = (s.x_m - init.x_m).signum();
             shots.push(Shot {
@@ -265,7 +267,7 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
             // fit at speed went 0.5 → 4.2 % of Fs off.)
             if ended_at == Some(here) {
                 if let Some(last) = shots.last_mut() {
-                    last.last = (next.start_index + tail).min(next.end_index + 1).min(n);
+                    last.last = window_end(next);
                     last.rest_x_m = next.x_m;
                     ended_at = Some(here + 1);
                 }
@@ -298,7 +300,7 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
         let first = (s.start_index..=s.end_index)
             .find(|&k| t[k] >= t[s.end_index] - lead)
             .unwrap_or(s.start_index);
-        let last = (next.start_index + tail).min(next.end_index + 1).min(n);
+        let last = window_end(next);
         let mid_x = s.x_m + 0.5 * jump;
         let Some(mid_t) = crossing(t, x, s.end_index, next.start_index, mid_x, jump.signum())
         else {
