@@ -43,6 +43,9 @@ pub struct ControllerState {
     sampled: bool,
     a_p: f64,
     a_d: f64,
+    /// `a_d / period` (1/s): the derivative filter's gain on a difference,
+    /// a product where a quotient would sit on every period's critical path.
+    a_d_per_s: f64,
     pos_res: f64,
     vel_res: f64,
     force_res: f64,
@@ -250,6 +253,7 @@ impl ControllerState {
             sampled,
             a_p,
             a_d,
+            a_d_per_s: a_d / c.implementation.period_s(),
             pos_res: q.position_m,
             vel_res: q.velocity_mps,
             force_res: q.force_n,
@@ -327,7 +331,7 @@ impl ControllerState {
             let raw = -x_meas;
             if self.started {
                 let e = self.a_p * raw + (1.0 - self.a_p) * self.e;
-                let de = self.a_d * (e - self.e) / self.period + (1.0 - self.a_d) * self.de;
+                let de = self.a_d_per_s * (e - self.e) + (1.0 - self.a_d) * self.de;
                 self.integ += e * self.period;
                 (e, de)
             } else {
@@ -438,7 +442,7 @@ impl ControllerState {
         let raw = -self.reading_m(x_m);
         if self.sampled {
             let e = self.a_p * raw + (1.0 - self.a_p) * self.e;
-            let de = self.a_d * (e - self.e) / self.period + (1.0 - self.a_d) * self.de;
+            let de = self.a_d_per_s * (e - self.e) + (1.0 - self.a_d) * self.de;
             e == self.e && de == 0.0 && self.de == 0.0
         } else {
             // The continuous law's derivative is the measured velocity, held

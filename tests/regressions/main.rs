@@ -206,7 +206,10 @@ fn noise_adds_no_stick_to_a_creeping_tail() {
 /// The same trace, options and seed give the same fit, even where the
 /// evaluation budget cuts the searches short: each family searches on a cap
 /// of its own, so the timing of the threads the families run on does not
-/// decide which of them stops where.
+/// decide which of them stops where. Nor does the number of threads: the
+/// points a search evaluates side by side (a Jacobian's columns, a grid's
+/// points) are granted their evaluations in order before any runs, so the
+/// cap cuts the same ones on one thread as on two.
 #[test]
 fn an_auto_fit_cut_by_its_budget_is_the_same_every_run() {
     use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, StopReason};
@@ -236,9 +239,17 @@ fn an_auto_fit_cut_by_its_budget_is_the_same_every_run() {
         "the cap binds"
     );
     assert!(first.evaluations <= 300, "{}", first.evaluations);
-    for _ in 0..3 {
-        let again = fit(&trace, &exp, &opts, &control).unwrap();
-        assert_eq!(again.model, first.model);
+    let alone = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    for one_thread in [false, false, true, false] {
+        let again = if one_thread {
+            alone.install(|| fit(&trace, &exp, &opts, &control).unwrap())
+        } else {
+            fit(&trace, &exp, &opts, &control).unwrap()
+        };
+        assert_eq!(again.model, first.model, "on one thread: {one_thread}");
         assert_eq!(again.cost, first.cost);
         assert_eq!(again.evaluations, first.evaluations);
         assert_eq!(again.candidates, first.candidates);

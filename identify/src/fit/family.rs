@@ -7,9 +7,12 @@
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 
+use rayon::prelude::*;
+
 use crate::controller::Experiment;
 use crate::friction::Direction;
 
+use super::batch::Residuals;
 use super::objective::{
     clusters, overdispersion, residuals, residuals_assuming, sum_sq, Assumptions, Shots, Stop,
     MAX_RESIDUAL,
@@ -67,20 +70,23 @@ pub(super) fn fit_family(
         if !c.is_finite() {
             return;
         }
+        // Points of a batch arrive in the threads' order: a tie goes to
+        // the lower point, so that the order never decides.
         let mut b = seen.lock().unwrap_or_else(|e| e.into_inner());
-        if b.as_ref().is_none_or(|b| c < b.0) {
+        if b.as_ref()
+            .is_none_or(|b| c < b.0 || (c == b.0 && z < b.1.as_slice()))
+        {
             *b = Some((c, z.to_vec(), r.to_vec()));
         }
     };
     // What the search evaluates: each run spends from the budget first.
-    let res = |z: &[f64]| -> Option<Vec<f64>> {
-        if !budget.spend() {
-            return None;
-        }
+    let spend = || budget.spend();
+    let kept = |z: &[f64]| -> Option<Vec<f64>> {
         let r = raw_res(z, &searching)?;
         keep(z, &r);
         Some(r)
     };
+    let res = Residuals::new(&spend, &kept);
     // Starts: the best grid points of each direction. The shooting cost is
     // a smooth least-squares problem, and it separates by direction: a slip
     // towards +x is shaped by Fs+ and the positive curve alone. So each
@@ -93,7 +99,6 @@ pub(super) fn fit_family(
     // them, and Levenberg-Marquardt finds the bottom. A joint polish over both
     // directions and every shot (the start-up's included) ends it.
     let n_starts = options.starts.max(1) + 3;
-    let spend = || budget.spend();
     let (starts, scan_evals) = start::starts(
         m,
         exp,
@@ -127,13 +132,12 @@ pub(super) fn fit_family(
             }
             z
         };
-        let res_d = |zd: &[f64]| -> Option<Vec<f64>> {
-            if !budget.spend() {
-                return None;
-            }
+        let spend_d = || budget.spend();
+        let eval_d = |zd: &[f64]| -> Option<Vec<f64>> {
             let model = spec.model(&embed(zd)).ok()?;
             residuals(m, exp, &model, Shots::Breaking(d), &searching)
         };
+        let res_d = Residuals::new(&spend_d, &eval_d);
         // An invalid point costs the worst; a stopped one has no cost.
         let cost_d = |zd: &[f64]| -> Option<f64> {
             match spec.model(&embed(zd)) {
@@ -256,7 +260,7 @@ pub(super) fn fit_family(
         apply(&mut z_joint, found_minus);
     }
     // The joint polish, where the budget allows; then the best point seen.
-    let _ = res(&z_joint);
+    let _ = res.at(&z_joint);
     if !budget.exhausted() {
         let _ = marquardt::polish(&res, &z_joint, 8);
     }
@@ -346,11 +350,11 @@ pub(super) fn intervals(
     let dof = r.len().saturating_sub(k).max(1);
     let s2 = (c / dof as f64).max(1.0);
     budget.report(2 * k as u64 + ASSUMPTIONS as u64 + level_shifts(spec) as u64);
-    let j = uncertainty::jacobian(&raw_res, z, r.len());
+    let j = uncertainty::jacobian(&Residuals::free(&raw_res), z, r.len());
     let cl = clusters(m, r.len());
     let systematic = j.as_ref().and_then(|j| {
         let shifted: Vec<Option<Vec<f64>>> = assumption_shifts(m, exp)
-            .iter()
+            .par_iter()
             .map(|a| residuals_assuming(m, exp, &model, Shots::All, a, &stop))
             .collect();
         let mut var = uncertainty::systematic_variance(j, r, &shifted)?;

@@ -22,6 +22,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use super::batch::Residuals;
 use super::objective::sum_sq;
 use super::params::Z_SATURATED;
 use super::uncertainty::{forward_jacobian, jacobian};
@@ -63,8 +64,8 @@ pub(crate) enum Differences {
 
 impl Descent {
     /// A descent from `z0`, its residuals evaluated once.
-    pub(crate) fn start(res: &dyn Fn(&[f64]) -> Option<Vec<f64>>, z0: &[f64]) -> Descent {
-        let r = res(z0);
+    pub(crate) fn start(res: &Residuals, z0: &[f64]) -> Descent {
+        let r = res.at(z0);
         Descent {
             z: z0.to_vec(),
             cost: r.as_deref().map_or(f64::INFINITY, sum_sq),
@@ -77,7 +78,7 @@ impl Descent {
     }
 
     /// Up to `iterations` more iterations, fewer where it stops first.
-    pub(crate) fn run(&mut self, res: &dyn Fn(&[f64]) -> Option<Vec<f64>>, iterations: usize) {
+    pub(crate) fn run(&mut self, res: &Residuals, iterations: usize) {
         for _ in 0..iterations {
             if self.done {
                 return;
@@ -88,7 +89,7 @@ impl Descent {
 
     /// One iteration: a Jacobian, then steps of rising damping until one
     /// lowers the cost.
-    fn iterate(&mut self, res: &dyn Fn(&[f64]) -> Option<Vec<f64>>) {
+    fn iterate(&mut self, res: &Residuals) {
         let k = self.z.len();
         let (j, spent) = match self.differences {
             Differences::Forward => (forward_jacobian(res, &self.z, &self.r), k),
@@ -99,8 +100,28 @@ impl Descent {
             return;
         };
         self.evaluations += spent as u64;
+        self.step_with(res, &j);
+    }
+
+    /// Up to `iterations` iterations on the Jacobian `j`, taken once
+    /// elsewhere (a chord method): where the residuals' slopes hardly
+    /// change over the way to go, as when a static level moves by a
+    /// quantum and the curve follows, what each iteration costs is its
+    /// steps alone.
+    pub(crate) fn run_on(&mut self, res: &Residuals, j: &DMatrix<f64>, iterations: usize) {
+        for _ in 0..iterations {
+            if self.done || j.nrows() != self.r.len() {
+                return;
+            }
+            self.step_with(res, j);
+        }
+    }
+
+    /// Steps on `j` of rising damping until one lowers the cost.
+    fn step_with(&mut self, res: &Residuals, j: &DMatrix<f64>) {
+        let k = self.z.len();
         let jt = j.transpose();
-        let jtj = &jt * &j;
+        let jtj = &jt * j;
         let g = &jt * DVector::from_column_slice(&self.r);
         for _ in 0..6 {
             let mut a = jtj.clone();
@@ -119,7 +140,7 @@ impl Descent {
                 .map(|(a, b)| (a + b.clamp(-2.0, 2.0)).clamp(-Z_SATURATED, Z_SATURATED))
                 .collect();
             self.evaluations += 1;
-            let Some(rn) = res(&zn) else {
+            let Some(rn) = res.at(&zn) else {
                 self.lambda *= 10.0;
                 continue;
             };
@@ -128,9 +149,9 @@ impl Descent {
                 self.move_to(zn, rn, cn);
                 return;
             }
-            if let Some(zc) = self.bent(&j, &jt, &lu, &zn, &rn) {
+            if let Some(zc) = self.bent(j, &jt, &lu, &zn, &rn) {
                 self.evaluations += 1;
-                if let Some(rc) = res(&zc) {
+                if let Some(rc) = res.at(&zc) {
                     let cc = sum_sq(&rc);
                     if cc < self.cost {
                         self.move_to(zc, rc, cc);
@@ -188,11 +209,7 @@ impl Descent {
 /// simplex stops where its costs agree to a tolerance; this finds the
 /// bottom of the valley it was in. Returns the point, its cost, and the
 /// evaluations spent.
-pub(crate) fn polish(
-    res: &dyn Fn(&[f64]) -> Option<Vec<f64>>,
-    z0: &[f64],
-    iterations: usize,
-) -> (Vec<f64>, f64, u64) {
+pub(crate) fn polish(res: &Residuals, z0: &[f64], iterations: usize) -> (Vec<f64>, f64, u64) {
     let mut d = Descent::start(res, z0);
     d.run(res, iterations);
     (d.z, d.cost, d.evaluations)
@@ -206,7 +223,7 @@ mod tests {
     fn polish_solves_a_linear_least_squares_problem() {
         // r = A z - y, minimum at z = (1, -2).
         let res = |z: &[f64]| Some(vec![z[0] - 1.0, z[1] + 2.0, z[0] + z[1] + 1.0]);
-        let (z, c, _) = polish(&res, &[0.0, 0.0], 20);
+        let (z, c, _) = polish(&Residuals::free(&res), &[0.0, 0.0], 20);
         assert!(
             (z[0] - 1.0).abs() < 1e-4 && (z[1] + 2.0).abs() < 1e-4,
             "{z:?}"
@@ -217,24 +234,28 @@ mod tests {
     /// Rosenbrock's valley as residuals, `(1 - z0, 100 (z1 - z0²))`
     /// (ten times narrower than his): narrow and bent, the shape that makes
     /// plain Levenberg-Marquardt crawl.
-    fn banana(z: &[f64]) -> Option<Vec<f64>> {
+    fn banana_at(z: &[f64]) -> Option<Vec<f64>> {
         Some(vec![1.0 - z[0], 100.0 * (z[1] - z[0] * z[0])])
+    }
+
+    fn banana() -> Residuals<'static> {
+        Residuals::free(&banana_at)
     }
 
     #[test]
     fn the_bent_step_follows_a_curved_valley_faster() {
         let from = [-1.2, 1.0];
-        let mut bent = Descent::start(&banana, &from);
-        bent.run(&banana, 30);
+        let mut bent = Descent::start(&banana(), &from);
+        bent.run(&banana(), 30);
         assert!(bent.cost < 1e-6, "{bent:?}");
         // The same descent without the bend, for comparison: the damping
         // alone gets nowhere as close in as many iterations.
-        let mut plain = Descent::start(&banana, &from);
+        let mut plain = Descent::start(&banana(), &from);
         for _ in 0..30 {
             if plain.done {
                 break;
             }
-            plain.iterate_plain(&banana);
+            plain.iterate_plain(&banana());
         }
         assert!(plain.cost > 0.1, "{plain:?} vs {bent:?}");
     }
@@ -242,11 +263,11 @@ mod tests {
     #[test]
     fn a_descent_run_in_stages_is_the_descent_run_at_once() {
         let from = [-1.2, 1.0];
-        let mut staged = Descent::start(&banana, &from);
-        staged.run(&banana, 3);
-        staged.run(&banana, 5);
-        let mut once = Descent::start(&banana, &from);
-        once.run(&banana, 8);
+        let mut staged = Descent::start(&banana(), &from);
+        staged.run(&banana(), 3);
+        staged.run(&banana(), 5);
+        let mut once = Descent::start(&banana(), &from);
+        once.run(&banana(), 8);
         assert_eq!(staged.z, once.z);
         assert_eq!(staged.evaluations, once.evaluations);
     }
@@ -257,6 +278,7 @@ mod tests {
         // Gauss-Newton step (the damping all but nil) lands on the
         // minimum at z = (1, -2).
         let res = |z: &[f64]| Some(vec![z[0] - 1.0, z[1] + 2.0, z[0] + z[1] + 1.0]);
+        let res = Residuals::free(&res);
         let mut forward = Descent::start(&res, &[0.0, 0.0]);
         forward.differences = Differences::Forward;
         forward.run(&res, 1);
@@ -274,15 +296,37 @@ mod tests {
     }
 
     #[test]
+    fn a_chord_descent_steps_on_a_jacobian_taken_elsewhere() {
+        // Linear residuals, the Jacobian taken at another point: exact, so
+        // one step lands on the minimum at z = (1, -2), and the descent
+        // spends its start and its step, no Jacobian.
+        let res = |z: &[f64]| Some(vec![z[0] - 1.0, z[1] + 2.0, z[0] + z[1] + 1.0]);
+        let res = Residuals::free(&res);
+        let j = jacobian(&res, &[5.0, 5.0], 3).unwrap();
+        let mut d = Descent::start(&res, &[0.0, 0.0]);
+        d.run_on(&res, &j, 1);
+        assert_eq!(d.evaluations, 1 + 1);
+        assert!(
+            (d.z[0] - 1.0).abs() < 1e-2 && (d.z[1] + 2.0).abs() < 1e-2,
+            "{d:?}"
+        );
+        // A Jacobian of other residuals is no use: nothing is spent.
+        let other = DMatrix::zeros(2, 2);
+        let mut e = Descent::start(&res, &[0.0, 0.0]);
+        e.run_on(&res, &other, 3);
+        assert_eq!((e.evaluations, e.z.clone()), (1, vec![0.0, 0.0]));
+    }
+
+    #[test]
     fn no_start_point_is_a_finished_descent() {
         let none = |_: &[f64]| None;
-        let d = Descent::start(&none, &[0.0]);
+        let d = Descent::start(&Residuals::free(&none), &[0.0]);
         assert!(d.done && d.cost.is_infinite());
     }
 
     impl Descent {
         /// An iteration without the bent step.
-        pub(super) fn iterate_plain(&mut self, res: &dyn Fn(&[f64]) -> Option<Vec<f64>>) {
+        pub(super) fn iterate_plain(&mut self, res: &Residuals) {
             let Some(j) = jacobian(res, &self.z, self.r.len()) else {
                 self.done = true;
                 return;
@@ -297,7 +341,7 @@ mod tests {
                 }
                 let step = a.lu().solve(&(-&g)).expect("regular");
                 let zn: Vec<f64> = self.z.iter().zip(step.iter()).map(|(a, b)| a + b).collect();
-                let rn = res(&zn).expect("defined everywhere");
+                let rn = res.at(&zn).expect("defined everywhere");
                 let cn = sum_sq(&rn);
                 if cn < self.cost {
                     self.move_to(zn, rn, cn);

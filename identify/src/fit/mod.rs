@@ -26,6 +26,7 @@
 //! 7. the family by the information criterion (AIC), and the chosen
 //!    family's intervals walked out along their valleys.
 
+mod batch;
 mod evaluation;
 mod family;
 mod marquardt;
@@ -466,7 +467,12 @@ pub fn fit(
     // whether its cap cut its search.
     type BestPoint = (Family, Vec<f64>);
     type Searched = ((Candidate, Spec, bool), BestPoint);
-    let searched: Option<Vec<Searched>> = specs
+    // The longest searches (the most parameters) first: the shortest then
+    // fill in at the end, where one alone would leave a core idle (val_01:
+    // 0.54 s against 0.56 s in Family::ALL's order, medians of ten).
+    let mut order: Vec<Spec> = specs;
+    order.sort_by_key(|s| std::cmp::Reverse(s.len()));
+    let searched: Option<Vec<Searched>> = order
         .into_par_iter()
         .map(|spec| {
             let mine = budget.share(budget.search_max * spec.len() as u64 / weight);

@@ -60,7 +60,15 @@ pub(crate) enum Shots {
     /// other direction's slipping curve barely touches (and a start-up,
     /// which both curves shape).
     Breaking(Direction),
+    /// Of [`Shots::Breaking`]'s slips every other one (a start-up always),
+    /// where there are at least [`MIN_SAMPLED`] of them: what the search
+    /// ranks its candidate starts on, at half the cost. A rank needs the
+    /// shape the slips share, not each one.
+    Sampled(Direction),
 }
+
+/// The fewest slips of one direction that [`Shots::Sampled`] halves.
+pub(crate) const MIN_SAMPLED: usize = 12;
 
 /// What the cost models but the trace cannot settle, as shifts per
 /// direction (indexed by [`ix`]; N, towards the push): the cost at zero
@@ -534,20 +542,33 @@ fn add_reading(
 /// away, so a creeping breakaway is read where its shape says it began,
 /// not where the log first shows motion.
 pub(crate) fn reading_residual(m: &Measured, sums: &ReadingSums, d: Direction) -> Option<f64> {
+    reading_residual_of(m, sums, d, 1.0)
+}
+
+/// [`reading_residual`] of a mean over `share` of the shots its standard
+/// error is for: a mean of fewer readings scatters more.
+fn reading_residual_of(m: &Measured, sums: &ReadingSums, d: Direction, share: f64) -> Option<f64> {
     let r = m.readings[ix(d)].as_ref()?;
     let (sum, n) = sums[ix(d)];
-    (n > 0).then(|| ((sum / n as f64) / r.stderr_n).clamp(-MAX_RESIDUAL, MAX_RESIDUAL))
+    let stderr = r.stderr_n / share.sqrt();
+    (n > 0).then(|| ((sum / n as f64) / stderr).clamp(-MAX_RESIDUAL, MAX_RESIDUAL))
 }
 
 /// Whether `which` takes `shot`.
 fn takes(which: Shots, shot: &Shot) -> bool {
     match (which, shot.direction()) {
         (Shots::All, _) => true,
-        (Shots::Breaking(d), Some(s)) => d == s,
+        (Shots::Breaking(d) | Shots::Sampled(d), Some(s)) => d == s,
         // A start-up may hunt across zero before its first stick: both
         // curves shape it.
-        (Shots::Breaking(_), None) => true,
+        (Shots::Breaking(_) | Shots::Sampled(_), None) => true,
     }
+}
+
+/// Whether `which` takes the `k`-th of the slips [`takes`] takes (a
+/// start-up aside), of `n` such slips in all.
+fn samples_of(which: Shots, k: usize, n: usize) -> bool {
+    !matches!(which, Shots::Sampled(_)) || n < MIN_SAMPLED || k.is_multiple_of(2)
 }
 
 /// All residuals of `model` for the shots selected; `None` where `stop`
@@ -573,13 +594,31 @@ pub(crate) fn residuals_assuming(
 ) -> Option<Vec<f64>> {
     let mut out = Vec::with_capacity(m.x.len().min(1 << 20));
     let mut sums: ReadingSums = [(0.0, 0); 2];
+    let slips = m
+        .shots
+        .iter()
+        .filter(|s| s.direction().is_some() && takes(which, s))
+        .count();
+    let (mut k, mut taken) = (0, 0);
     for shot in m.shots.iter().filter(|s| takes(which, s)) {
+        if shot.direction().is_some() {
+            k += 1;
+            if !samples_of(which, k - 1, slips) {
+                continue;
+            }
+            taken += 1;
+        }
         let f = fit_shot(m, exp, model, shot, assume, stop)?;
         shot_residuals(m, &f, &mut out);
         add_reading(&mut sums, m, exp, model, shot, f.tau_s, assume);
     }
+    let share = if slips > 0 {
+        taken as f64 / slips as f64
+    } else {
+        1.0
+    };
     for d in [Direction::Positive, Direction::Negative] {
-        out.extend(reading_residual(m, &sums, d));
+        out.extend(reading_residual_of(m, &sums, d, share));
     }
     Some(out)
 }
@@ -784,5 +823,40 @@ mod tests {
         assert_eq!(misfit_m.len(), 300);
         let worst = misfit_m.iter().fold(0.0f64, |w, r| w.max(r.abs()));
         assert!(worst < 1e-8, "misfit up to {worst} m");
+    }
+
+    #[test]
+    fn a_sampled_cost_takes_every_other_slip_of_its_direction() {
+        use crate::synthetic::{rig_trace, LoggerOptions};
+        let truth = FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0).unwrap();
+        let rig = Experiment::table_4_10();
+        let log = LoggerOptions {
+            noise_m: 5e-5,
+            controller_noise_m: 7.5e-5,
+            skip_s: 30.0,
+            seed: 3,
+            ..LoggerOptions::new(220.0, 100.0)
+        };
+        let trace = rig_trace(&truth, &rig, &log).unwrap();
+        let exp = rig.with_initial_state(None).unwrap();
+        let obj = crate::fit::Objective::new(&trace, &exp).unwrap();
+        let m = &obj.measured;
+        let d = Direction::Positive;
+        let slips: Vec<&Shot> = m
+            .shots
+            .iter()
+            .filter(|s| s.direction() == Some(d))
+            .collect();
+        assert!(slips.len() >= MIN_SAMPLED, "{} slips", slips.len());
+        let run = |which| residuals(m, &exp, &truth, which, &Stop::NEVER).unwrap();
+        // Each slip's samples, then the mean reading's one residual.
+        let samples = |shots: &[&Shot]| shots.iter().map(|s| s.last - s.first).sum::<usize>() + 1;
+        let every_other: Vec<&Shot> = slips.iter().step_by(2).copied().collect();
+        assert_eq!(run(Shots::Breaking(d)).len(), samples(&slips));
+        assert_eq!(run(Shots::Sampled(d)).len(), samples(&every_other));
+        // Too few slips to halve: all of them.
+        assert!(samples_of(Shots::Sampled(d), 1, MIN_SAMPLED - 1));
+        assert!(!samples_of(Shots::Sampled(d), 1, MIN_SAMPLED));
+        assert!(samples_of(Shots::Breaking(d), 1, MIN_SAMPLED));
     }
 }

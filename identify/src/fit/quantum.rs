@@ -12,11 +12,12 @@
 //! that direction's curve there; the best of them is the fit, and its cost
 //! is then the rig's own.
 
-use super::marquardt;
-use super::objective::{residuals, sum_sq, Shots};
+use super::batch::Residuals;
+use super::objective::{residuals, Shots};
 use super::params::{Kind, Spec};
 use super::search::Budget;
 use super::shots::Measured;
+use super::{marquardt, uncertainty};
 use crate::controller::Experiment;
 use crate::friction::Direction;
 
@@ -58,12 +59,27 @@ pub(crate) fn snap_levels(
         let others: Vec<usize> = (0..spec.len())
             .filter(|&i| i != i_fs && spec.params[i].kind.direction() == d)
             .collect();
-        let cost_at = |zz: &[f64]| -> f64 {
+        let embed = |zc: &[f64], zd: &[f64]| {
+            let mut zz = zc.to_vec();
+            for (j, &i) in others.iter().enumerate() {
+                zz[i] = zd[j];
+            }
+            zz
+        };
+        let eval_at = |zz: &[f64], stop| {
             spec.model(zz)
                 .ok()
-                .and_then(|model| residuals(m, exp, &model, Shots::Breaking(d), &reporting))
-                .map_or(f64::INFINITY, |r| sum_sq(&r))
+                .and_then(|model| residuals(m, exp, &model, Shots::Breaking(d), stop))
         };
+        // The curve's slopes at the search's point, once: a level moved by
+        // a quantum or so barely changes them, so each centre settles on
+        // them (three centres' Jacobians cost twice what their steps do).
+        let spend = || budget.spend();
+        let zd_best: Vec<f64> = others.iter().map(|&i| z[i]).collect();
+        let eval_here = |zd: &[f64]| eval_at(&embed(&z, zd), &searching);
+        let slopes = (!others.is_empty() && !budget.exhausted())
+            .then(|| uncertainty::central_jacobian(&Residuals::new(&spend, &eval_here), &zd_best))
+            .flatten();
         let centre = centre_n(q, p.value(z[i_fs]));
         let mut best: Option<(f64, Vec<f64>)> = None;
         for k in [-1.0, 0.0, 1.0] {
@@ -73,30 +89,19 @@ pub(crate) fn snap_levels(
             }
             let mut zc = z.clone();
             zc[i_fs] = p.z(c);
+            // Unsettled, out of the reserve.
             budget.report(1);
-            let mut cost = cost_at(&zc);
-            if !others.is_empty() && !budget.exhausted() {
-                let embed = |zd: &[f64]| {
-                    let mut zz = zc.clone();
-                    for (j, &i) in others.iter().enumerate() {
-                        zz[i] = zd[j];
-                    }
-                    zz
-                };
-                let res = |zd: &[f64]| -> Option<Vec<f64>> {
-                    if !budget.spend() {
-                        return None;
-                    }
-                    let model = spec.model(&embed(zd)).ok()?;
-                    residuals(m, exp, &model, Shots::Breaking(d), &searching)
-                };
-                let zd0: Vec<f64> = others.iter().map(|&i| zc[i]).collect();
-                let (zd, c_settled, _) = marquardt::polish(&res, &zd0, SETTLE_ITERATIONS);
-                if c_settled < cost {
-                    cost = c_settled;
-                    zc = embed(&zd);
+            let eval_unsettled = |zd: &[f64]| eval_at(&embed(&zc, zd), &reporting);
+            let mut settle = marquardt::Descent::start(&Residuals::free(&eval_unsettled), &zd_best);
+            let cost = settle.cost;
+            if let Some(j) = slopes.as_ref().filter(|_| !budget.exhausted()) {
+                let eval_c = |zd: &[f64]| eval_at(&embed(&zc, zd), &searching);
+                settle.run_on(&Residuals::new(&spend, &eval_c), j, SETTLE_ITERATIONS);
+                if settle.cost < cost {
+                    zc = embed(&zc, &settle.z);
                 }
             }
+            let cost = cost.min(settle.cost);
             if best.as_ref().is_none_or(|b| cost < b.0) {
                 best = Some((cost, zc));
             }

@@ -6,6 +6,8 @@
 //! directions at once and the best point of each direction combines into
 //! one start: a grid of `n` points searches `n²` combinations.
 
+use rayon::prelude::*;
+
 use crate::controller::Experiment;
 use crate::friction::{Direction, Family};
 
@@ -105,6 +107,13 @@ fn ranked(scores: &[(f64, f64)], pick: fn(&(f64, f64)) -> f64) -> Vec<usize> {
 /// scoring every shape at every level spent a third of an exponential
 /// search on its grid.
 ///
+/// Each point is scored on every other slip of each direction
+/// ([`Shots::Sampled`], where a direction has enough of them): ranking grid
+/// points takes the shape the slips share, not each slip, and the scan
+/// costs half (on the recovery sweep's seeds 11-16 the stiction and Coulomb
+/// fits came out the same to the digit, and one exponential fit of six
+/// ended 23 lower in chi-square).
+///
 /// At most `limit` grid points are scored at the first level (every
 /// `n`-th, when the grid is larger), each only if `spend` grants it an
 /// evaluation.
@@ -114,7 +123,7 @@ pub(crate) fn starts(
     spec: &Spec,
     count: usize,
     limit: usize,
-    spend: &dyn Fn() -> bool,
+    spend: &(dyn Fn() -> bool + Sync),
     stop: &Stop,
 ) -> (Vec<Vec<f64>>, u64) {
     let fitted_fs = spec.params.iter().any(|p| matches!(p.kind, Kind::Fs(_)));
@@ -125,20 +134,26 @@ pub(crate) fn starts(
     };
     let shapes = grid(spec.family);
     let mut spent = 0u64;
-    let mut score = |p: &[f64; 5]| -> (f64, f64) {
-        let z = z_for(spec, p, p);
-        if !spend() {
-            return (f64::INFINITY, f64::INFINITY);
-        }
-        spent += 1;
-        let Ok(model) = spec.model(&z) else {
-            return (f64::INFINITY, f64::INFINITY);
-        };
-        let half = |d| {
-            residuals(m, exp, &model, Shots::Breaking(d), stop)
-                .map_or(f64::INFINITY, |r| sum_sq(&r))
-        };
-        (half(Direction::Positive), half(Direction::Negative))
+    // Each point's two half-costs, the points granted in order and then
+    // scored side by side (a refused one scores nothing).
+    let mut score_all = |ps: &[[f64; 5]]| -> Vec<(f64, f64)> {
+        let n = ps.iter().take_while(|_| spend()).count();
+        spent += n as u64;
+        let mut out: Vec<(f64, f64)> = ps[..n]
+            .par_iter()
+            .map(|p| {
+                let Ok(model) = spec.model(&z_for(spec, p, p)) else {
+                    return (f64::INFINITY, f64::INFINITY);
+                };
+                let half = |d| {
+                    residuals(m, exp, &model, Shots::Sampled(d), stop)
+                        .map_or(f64::INFINITY, |r| sum_sq(&r))
+                };
+                (half(Direction::Positive), half(Direction::Negative))
+            })
+            .collect();
+        out.resize(ps.len(), (f64::INFINITY, f64::INFINITY));
+        out
     };
     // Every shape at the level the readings point to, and the other levels
     // for the shapes that score best there (per direction, twice as many
@@ -157,20 +172,20 @@ pub(crate) fn starts(
         .collect();
     let stride = first.len().div_ceil(limit.max(1)).max(1);
     let mut g: Vec<[f64; 5]> = first.into_iter().step_by(stride).collect();
-    let mut scores: Vec<(f64, f64)> = g.iter().map(&mut score).collect();
+    let mut scores: Vec<(f64, f64)> = score_all(&g);
     if !offset_all {
         let mut chosen = ranked(&scores, |s| s.0);
         chosen.truncate(refined);
         chosen.extend(ranked(&scores, |s| s.1).into_iter().take(refined));
         chosen.sort_unstable();
         chosen.dedup();
-        for i in chosen {
-            for &o in &offsets[1..] {
-                let p = [g[i][0], g[i][1], g[i][2], g[i][3], o];
-                scores.push(score(&p));
-                g.push(p);
-            }
-        }
+        let more: Vec<[f64; 5]> = chosen
+            .iter()
+            .flat_map(|&i| offsets[1..].iter().map(move |&o| (i, o)))
+            .map(|(i, o)| [g[i][0], g[i][1], g[i][2], g[i][3], o])
+            .collect();
+        scores.extend(score_all(&more));
+        g.extend(more);
     }
     let plus = ranked(&scores, |s| s.0);
     let minus = ranked(&scores, |s| s.1);
@@ -180,7 +195,8 @@ pub(crate) fn starts(
             z_for(spec, &g[a], &g[b])
         })
         .collect();
-    // Each grid point simulates every shot once (two half-costs).
+    // Each grid point simulated every other slip once (two half-costs of
+    // half the slips): an evaluation's worth or less.
     (out, spent)
 }
 
@@ -238,7 +254,7 @@ mod tests {
                 let model = spec.model(&z).unwrap();
                 for d in [Direction::Positive, Direction::Negative] {
                     let c = sum_sq(
-                        &residuals(m, &exp, &model, Shots::Breaking(d), &Stop::NEVER).unwrap(),
+                        &residuals(m, &exp, &model, Shots::Sampled(d), &Stop::NEVER).unwrap(),
                     );
                     if c < best[ix(d)].0 {
                         best[ix(d)] = (c, z.clone());

@@ -10,6 +10,9 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use rayon::prelude::*;
+
+use super::batch::Residuals;
 use super::params::{Kind, Spec, Z_SATURATED};
 use super::ParamEstimate;
 use crate::friction::FrictionModel;
@@ -24,20 +27,35 @@ use crate::friction::FrictionModel;
 const H: f64 = 2.5e-2;
 
 /// The Jacobian of `res` at `z` (rows: residuals), by central differences;
-/// `None` where a residual vector changes length (a shot lost).
-pub(crate) fn jacobian(
-    res: &dyn Fn(&[f64]) -> Option<Vec<f64>>,
-    z: &[f64],
-    n: usize,
-) -> Option<DMatrix<f64>> {
+/// `None` where a residual vector changes length (a shot lost) or an
+/// evaluation was refused. The columns run side by side.
+pub(crate) fn jacobian(res: &Residuals, z: &[f64], n: usize) -> Option<DMatrix<f64>> {
+    if z.is_empty() {
+        return Some(DMatrix::zeros(n, 0));
+    }
+    central_jacobian(res, z).filter(|j| j.nrows() == n)
+}
+
+/// [`jacobian`] of whatever length the residuals have at `z`'s neighbours
+/// (the same at all of them); `None` without parameters.
+pub(crate) fn central_jacobian(res: &Residuals, z: &[f64]) -> Option<DMatrix<f64>> {
     let k = z.len();
+    let points: Vec<Vec<f64>> = (0..k)
+        .flat_map(|c| {
+            [H, -H].map(|h| {
+                let mut zc = z.to_vec();
+                zc[c] += h;
+                zc
+            })
+        })
+        .collect();
+    let rs = res.at_each(&points);
+    let n = rs.first()?.as_ref()?.len();
     let mut j = DMatrix::zeros(n, k);
-    for c in 0..k {
-        let mut zp = z.to_vec();
-        let mut zm = z.to_vec();
-        zp[c] += H;
-        zm[c] -= H;
-        let (rp, rm) = (res(&zp)?, res(&zm)?);
+    for (c, pair) in rs.chunks(2).enumerate() {
+        let (Some(rp), Some(rm)) = (&pair[0], &pair[1]) else {
+            return None;
+        };
         if rp.len() != n || rm.len() != n {
             return None;
         }
@@ -51,18 +69,19 @@ pub(crate) fn jacobian(
 /// The Jacobian of `res` at `z` by forward differences from the residuals
 /// there, `r0`: one evaluation a parameter, first order in the step.
 /// `None` where a residual vector changes length.
-pub(crate) fn forward_jacobian(
-    res: &dyn Fn(&[f64]) -> Option<Vec<f64>>,
-    z: &[f64],
-    r0: &[f64],
-) -> Option<DMatrix<f64>> {
+pub(crate) fn forward_jacobian(res: &Residuals, z: &[f64], r0: &[f64]) -> Option<DMatrix<f64>> {
     let (n, k) = (r0.len(), z.len());
+    let points: Vec<Vec<f64>> = (0..k)
+        .map(|c| {
+            let mut zc = z.to_vec();
+            zc[c] += H;
+            zc
+        })
+        .collect();
+    let rs = res.at_each(&points);
     let mut j = DMatrix::zeros(n, k);
-    let mut zp = z.to_vec();
-    for c in 0..k {
-        zp[c] = z[c] + H;
-        let rp = res(&zp)?;
-        zp[c] = z[c];
+    for (c, rp) in rs.into_iter().enumerate() {
+        let rp = rp?;
         if rp.len() != n {
             return None;
         }
@@ -284,7 +303,7 @@ pub(crate) const WALK_PROBES: usize = WALK_DOUBLINGS + WALK_BISECTIONS;
 /// full refit, so the cost found is an upper bound of the profile's and
 /// the walk never ends short of where the profile would.
 pub(crate) fn walk_valley(
-    res: &dyn Fn(&[f64]) -> Option<Vec<f64>>,
+    res: &(dyn Fn(&[f64]) -> Option<Vec<f64>> + Sync),
     z: &[f64],
     cost0: f64,
     j: &DMatrix<f64>,
@@ -296,23 +315,19 @@ pub(crate) fn walk_valley(
         .pseudo_inverse(1e-10 * b.max().abs().max(f64::MIN_POSITIVE))
         .ok()?;
     let cost = |r: &[f64]| r.iter().map(|v| v * v).sum::<f64>();
-    let mut out = Vec::with_capacity(k);
-    for i in 0..k {
+    // Each parameter's two sides are walks of their own, run side by side.
+    let walk = |i: usize| -> Option<(f64, f64)> {
         let cii = cov[(i, i)];
         if !(cii > 0.0 && cii.is_finite()) {
-            out.push(None);
-            continue;
+            return None;
         }
         let others: Vec<usize> = (0..k).filter(|&c| c != i).collect();
         let jo = j.select_columns(&others);
         let bo = jo.transpose() * &jo;
-        let Some(bo_inv) = svd_of(&bo).and_then(|s| {
+        let bo_inv = svd_of(&bo).and_then(|s| {
             s.pseudo_inverse(1e-10 * bo.max().abs().max(f64::MIN_POSITIVE))
                 .ok()
-        }) else {
-            out.push(None);
-            continue;
-        };
+        })?;
         let project = &bo_inv * jo.transpose();
         let dir: Vec<f64> = (0..k).map(|c| cov[(c, i)] / cii).collect();
         // The rise above the best cost at a distance t along the valley.
@@ -367,13 +382,12 @@ pub(crate) fn walk_valley(
             }
             Some(hi)
         };
-        let bounds = match (side(-1.0), side(1.0)) {
+        match rayon::join(|| side(-1.0), || side(1.0)) {
             (Some(lo), Some(hi)) => Some((z[i] - lo, z[i] + hi)),
             _ => None,
-        };
-        out.push(bounds);
-    }
-    Some(out)
+        }
+    };
+    Some((0..k).into_par_iter().map(walk).collect())
 }
 
 /// The variance per parameter (in `z`) that the cost's assumptions carry.
@@ -455,7 +469,7 @@ mod tests {
     #[test]
     fn the_jacobian_of_linear_residuals_is_their_matrix() {
         let res = |z: &[f64]| Some(vec![z[0] - 1.0, z[1] + 2.0, z[0] + z[1] + 1.0]);
-        let j = jacobian(&res, &[1.0, -2.0], 3).unwrap();
+        let j = jacobian(&Residuals::free(&res), &[1.0, -2.0], 3).unwrap();
         assert!((j[(2, 0)] - 1.0).abs() < 1e-9 && (j[(1, 0)]).abs() < 1e-9);
     }
 
@@ -465,7 +479,7 @@ mod tests {
         // along z1 = z0², where the quadratic at the minimum says it rises.
         let res = |z: &[f64]| Some(vec![10.0 * (z[1] - z[0] * z[0]), 0.1 * z[0], 0.1 * z[1]]);
         let z = [0.0, 0.0];
-        let j = jacobian(&res, &z, 3).unwrap();
+        let j = jacobian(&Residuals::free(&res), &z, 3).unwrap();
         let w = walk_valley(&res, &z, 0.0, &j, 3.84).unwrap();
         // Linear: |z0| < sqrt(3.84) / 0.1 ~ 19.6, past the bound of z: the
         // walk reaches it.
@@ -479,7 +493,7 @@ mod tests {
     fn a_quadratic_cost_keeps_its_linear_interval() {
         let res = |z: &[f64]| Some(vec![z[0] - 1.0, 2.0 * (z[1] + 0.5)]);
         let z = [1.0, -0.5];
-        let j = jacobian(&res, &z, 2).unwrap();
+        let j = jacobian(&Residuals::free(&res), &z, 2).unwrap();
         let w = walk_valley(&res, &z, 0.0, &j, 3.84).unwrap();
         let (lo, hi) = w[0].unwrap();
         assert!((hi - z[0] - 3.84f64.sqrt()).abs() < 1e-6, "{hi}");
