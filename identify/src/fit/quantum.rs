@@ -72,8 +72,9 @@ pub(crate) fn snap_levels(
                 .and_then(|model| residuals(m, exp, &model, Shots::Breaking(d), stop))
         };
         // The curve's slopes at the search's point, once: a level moved by
-        // a quantum or so barely changes them, so each centre settles on
-        // them (three centres' Jacobians cost twice what their steps do).
+        // a quantum or so barely changes them, so every centre settles on
+        // them (a Jacobian an iteration at each centre took nine, each
+        // costing twice the steps they served).
         let spend = || budget.spend();
         let zd_best: Vec<f64> = others.iter().map(|&i| z[i]).collect();
         let eval_here = |zd: &[f64]| eval_at(&embed(&z, zd), &searching);
