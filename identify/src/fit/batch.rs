@@ -24,6 +24,12 @@ fn granted() -> bool {
     true
 }
 
+/// How many of a batch of `n` points `grant` grants, asked in order and
+/// no further than its first refusal: the batch's head, which then runs.
+pub(crate) fn granted_in_order(grant: &dyn Fn() -> bool, n: usize) -> usize {
+    (0..n).take_while(|_| grant()).count()
+}
+
 impl<'a> Residuals<'a> {
     pub(crate) fn new(
         grant: &'a (dyn Fn() -> bool + Sync),
@@ -54,7 +60,7 @@ impl<'a> Residuals<'a> {
     /// granted in order before any runs, up to the first refusal; that one
     /// and those after it are `None`.
     pub(crate) fn at_each(&self, zs: &[Vec<f64>]) -> Vec<Option<Vec<f64>>> {
-        let n = zs.iter().take_while(|_| (self.grant)()).count();
+        let n = granted_in_order(self.grant, zs.len());
         let mut out: Vec<Option<Vec<f64>>> = zs[..n].par_iter().map(|z| (self.eval)(z)).collect();
         out.resize(zs.len(), None);
         out

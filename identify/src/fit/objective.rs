@@ -594,11 +594,15 @@ pub(crate) fn residuals_assuming(
 ) -> Option<Vec<f64>> {
     let mut out = Vec::with_capacity(m.x.len().min(1 << 20));
     let mut sums: ReadingSums = [(0.0, 0); 2];
-    let slips = m
-        .shots
-        .iter()
-        .filter(|s| s.direction().is_some() && takes(which, s))
-        .count();
+    // Only a sampled cost needs the count; every other takes all it takes.
+    let slips = if matches!(which, Shots::Sampled(_)) {
+        m.shots
+            .iter()
+            .filter(|s| s.direction().is_some() && takes(which, s))
+            .count()
+    } else {
+        0
+    };
     let (mut k, mut taken) = (0, 0);
     for shot in m.shots.iter().filter(|s| takes(which, s)) {
         if shot.direction().is_some() {

@@ -11,6 +11,7 @@ use rayon::prelude::*;
 use crate::controller::Experiment;
 use crate::friction::{Direction, Family};
 
+use super::batch::granted_in_order;
 use super::objective::{residuals, sum_sq, Shots, Stop};
 use super::params::{Kind, Spec};
 use super::shots::Measured;
@@ -137,7 +138,7 @@ pub(crate) fn starts(
     // Each point's two half-costs, the points granted in order and then
     // scored side by side (a refused one scores nothing).
     let mut score_all = |ps: &[[f64; 5]]| -> Vec<(f64, f64)> {
-        let n = ps.iter().take_while(|_| spend()).count();
+        let n = granted_in_order(spend, ps.len());
         spent += n as u64;
         let mut out: Vec<(f64, f64)> = ps[..n]
             .par_iter()
