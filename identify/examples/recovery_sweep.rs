@@ -1,12 +1,18 @@
 //! Parameter recovery over many noise seeds: what `tests/recovery` asserts
 //! on one seed, measured on a range of them, with the fit's default options.
 //!
-//! `cargo run --release -p identify --example recovery_sweep -- FAMILY HZ LEVELS FIRST LAST`
+//! `cargo run --release -p identify --example recovery_sweep -- FAMILY HZ LEVELS FIRST LAST [LOGGER_NOISE_M CONTROLLER_NOISE_M [mirror]]`
 //! - FAMILY: `stiction`, `exponential` (on the cycle, from 30 s) or `coulomb`
 //!   (the start-up transient from rest at x = 0.3 m, from the known state);
 //! - HZ: the logging rate (100 or 8);
-//! - LEVELS: `fitted`, or `pd` for the static levels fixed at Table 3.1's;
-//! - FIRST, LAST: the logger's noise seeds.
+//! - LEVELS: `fitted`, or `pd` for the static levels fixed at the truth's
+//!   (Table 3.1's);
+//! - FIRST, LAST: the logger's noise seeds;
+//! - optional, after them: LOGGER_NOISE_M and CONTROLLER_NOISE_M (one
+//!   sigma, m; default 5e-5 and 7.5e-5, 0.2 and 0.3 quantum), and
+//!   `mirror`, which swaps the two directions' curves (each one's shape
+//!   on the other side), to tell a bias that follows the direction from
+//!   one that follows the curve's parameters.
 //!
 //! A line per seed: the family chosen, the errors of Fs and of F_o (the
 //! slipping force as the speed goes to zero), the RMS error of the slipping
@@ -29,12 +35,30 @@ fn main() {
     let pd = arg(2, "fitted") == "pd";
     let first: u64 = arg(3, "11").parse().expect("FIRST is a whole number");
     let last: u64 = arg(4, "18").parse().expect("LAST is a whole number");
+    let logger_noise_m: f64 = arg(5, "5e-5").parse().expect("LOGGER_NOISE_M is a number");
+    let controller_noise_m: f64 = arg(6, "7.5e-5")
+        .parse()
+        .expect("CONTROLLER_NOISE_M is a number");
+    let mirror = match arg(7, "").as_str() {
+        "" => false,
+        "mirror" => true,
+        other => panic!("the eighth argument is `mirror` or nothing, not {other}"),
+    };
+    // Per direction (towards +x, towards -x), as magnitudes: the static
+    // level; the exponential's drop, its velocity scale and the viscous
+    // slope; and stiction's slipping level.
+    let (mut plus, mut minus) = ((1.744, 0.35, 0.02, 4.0, 1.45), (1.439, 0.3, 0.03, 3.0, 1.2));
+    if mirror {
+        std::mem::swap(&mut plus, &mut minus);
+    }
     let truth = match family.as_str() {
-        "stiction" => FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0),
-        "exponential" => {
-            FrictionModel::exponential(1.744, -1.439, 0.35, -0.3, 0.02, -0.03, 4.0, 3.0, 0.0)
+        "stiction" => {
+            FrictionModel::stiction(plus.0, -minus.0, plus.4, -minus.4, plus.3, minus.3, 0.0)
         }
-        "coulomb" => FrictionModel::coulomb(1.744, -1.439, 4.0, 3.0, 0.0),
+        "exponential" => FrictionModel::exponential(
+            plus.0, -minus.0, plus.1, -minus.1, plus.2, -minus.2, plus.3, minus.3, 0.0,
+        ),
+        "coulomb" => FrictionModel::coulomb(plus.0, -minus.0, plus.3, minus.3, 0.0),
         other => panic!("FAMILY is stiction, exponential or coulomb, not {other}"),
     }
     .expect("valid model");
@@ -64,8 +88,8 @@ fn main() {
             &truth,
             &exp,
             &LoggerOptions {
-                noise_m: 5e-5,
-                controller_noise_m: 7.5e-5,
+                noise_m: logger_noise_m,
+                controller_noise_m,
                 skip_s,
                 seed,
                 ..LoggerOptions::new(240.0, log_hz)
@@ -76,8 +100,8 @@ fn main() {
             family: FamilyChoice::Auto,
             static_levels: if pd {
                 StaticLevels::Fixed {
-                    fs_plus_n: 1.744,
-                    fs_minus_n: -1.439,
+                    fs_plus_n: plus.0,
+                    fs_minus_n: -minus.0,
                     uncertainty_n: [0.0; 2],
                 }
             } else {

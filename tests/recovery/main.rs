@@ -308,7 +308,7 @@ fn exponential_on_the_cycle_at_8_hz() {
 }
 
 #[test]
-#[ignore = "the cost prefers a wrong negative curve on this rig's exponential cycle: since the integrator's fix of narrow drops this seed passes, but over logger seeds 11-16 (examples/recovery_sweep exponential 100 fitted 11 16) the slip_minus df_n/v0_mps/b_nspm intervals miss the truth on 5 of 6; on the twin of seed 13 the truth scores 356 above the fit, 318 of it from the negative curve alone (b_nspm 2.53 against 3.0), 5 at most from the levels. The controller's noise carries it: with both quanta a hundred times finer or more the truth is still 218 above the fit, without the controller's noise 0.5 (issue 8 open)"]
+#[ignore = "the cost prefers a wrong negative curve on this rig's exponential cycle: since the integrator's fix of narrow drops this seed passes, but over logger seeds 11-16 (examples/recovery_sweep exponential 100 fitted 11 16) the slip_minus df_n/v0_mps/b_nspm intervals miss the truth on 5 of 6; on the twin of seed 13 the truth scores 356 above the fit, 318 of it from the negative curve alone (b_nspm 2.53 against 3.0), 5 at most from the levels. The controller's noise carries it: with both quanta a hundred times finer or more the truth is still 218 above the fit, without the controller's noise 0.5. Simulating that noise instead of its mean (16 fixed draws of the true 7.5e-5 m, paths averaged) leaves the truth 248 above with df_n -0.12; with the curves swapped between directions (recovery_sweep ... mirror) the bias follows the curve (df 0.3, v0 0.03, b 3), not the direction (issue 8 open)"]
 fn exponential_on_the_cycle_at_100_hz_intervals_cover_the_truth() {
     assert_intervals_cover(&exponential(), &exponential_100_hz_fitted().0);
 }
