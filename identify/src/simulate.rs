@@ -122,7 +122,10 @@ fn damping(sd: f64, q: f64) -> Option<Ripple> {
 
 /// `E[q round((y + n) / q)]` for `n ~ N(0, σ²)`, from the sawtooth's
 /// Fourier series `round(t) - t = Σ (-1)^k sin(2πkt) / (πk)`.
-#[inline]
+///
+/// Always inlined: it runs twice a controller period, and left to itself
+/// the compiler calls it, whose saved registers cost a fifth of its work.
+#[inline(always)]
 fn expected_nearest(q: f64, y: f64, ripple: &Ripple) -> f64 {
     // With 0.45 quantum of noise or more no harmonic is left, and the
     // quantizer is the line.
@@ -632,8 +635,10 @@ impl Simulator {
                 })
             });
         self.step += 1;
-        // Multiply rather than accumulate, so time does not drift over long runs.
-        self.t_s = self.step as f64 * self.period;
+        // Multiply rather than accumulate, so time does not drift over long
+        // runs; through i64, whose conversion is one instruction where
+        // u64's takes several (the count stays far below 2^63).
+        self.t_s = self.step as i64 as f64 * self.period;
         sample
     }
 
@@ -685,7 +690,7 @@ impl Simulator {
             c.integ = integ;
             let t0 = self.t_s;
             self.step += 1;
-            self.t_s = self.step as f64 * self.period;
+            self.t_s = self.step as i64 as f64 * self.period;
             on_period(&HeldPeriod {
                 t0_s: t0,
                 t1_s: self.t_s,

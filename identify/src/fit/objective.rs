@@ -105,7 +105,8 @@ impl Assumptions {
 }
 
 /// The simulated path of one shot, sampled at the controller's periods from
-/// the shot's start.
+/// the shot's start up to its horizon, or to where it comes to rest for
+/// good: past its last sample it holds that state.
 pub(crate) struct Path {
     period: f64,
     inv_period: f64,
@@ -161,26 +162,26 @@ impl Path {
             return (self.x[0], 0.0, 0.0);
         }
         let f = s * self.inv_period;
-        let k = f as usize;
+        // Through i64, one truncating instruction where a float's
+        // conversion to usize takes a dozen: f is positive here and far
+        // below 2^63.
+        let k = f as i64 as usize;
         if k + 1 >= self.x.len() {
             let last = self.x.len() - 1;
             return (self.x[last], self.v[last], 0.0);
         }
-        let h = self.period;
         let u = f - k as f64;
-        let (x0, x1, v0, v1) = (self.x[k], self.x[k + 1], self.v[k], self.v[k + 1]);
-        let (u2, u3) = (u * u, u * u * u);
-        let x = (2.0 * u3 - 3.0 * u2 + 1.0) * x0
-            + (u3 - 2.0 * u2 + u) * h * v0
-            + (-2.0 * u3 + 3.0 * u2) * x1
-            + (u3 - u2) * h * v1;
-        let v = (6.0 * u2 - 6.0 * u) * self.inv_period * (x0 - x1)
-            + (3.0 * u2 - 4.0 * u + 1.0) * v0
-            + (3.0 * u2 - 2.0 * u) * v1;
-        let a = ((12.0 * u - 6.0) * self.inv_period * (x0 - x1)
-            + (6.0 * u - 4.0) * v0
-            + (6.0 * u - 2.0) * v1)
-            * self.inv_period;
+        // The cubic in u in Horner's form, x0 + u (c1 + u (c2 + u c3)): a
+        // third of the Hermite basis's products, on the loop every
+        // alignment runs over a slip's samples.
+        let (x0, x1) = (self.x[k], self.x[k + 1]);
+        let (hv0, hv1) = (self.period * self.v[k], self.period * self.v[k + 1]);
+        let d = x1 - x0;
+        let c2 = 3.0 * d - 2.0 * hv0 - hv1;
+        let c3 = hv0 + hv1 - 2.0 * d;
+        let x = x0 + u * (hv0 + u * (c2 + u * c3));
+        let v = (hv0 + u * (2.0 * c2 + 3.0 * u * c3)) * self.inv_period;
+        let a = (2.0 * c2 + 6.0 * u * c3) * self.inv_period * self.inv_period;
         (x, v, a)
     }
 
@@ -346,9 +347,13 @@ pub(crate) fn simulate_shot(
         // the horizon: the rest of the path is that rest, which only the
         // controller's state had to show.
         if sim.stays_stuck_for((steps + 1 - x.len()) as u64) {
+            // At rest, the path ends here: past its end it holds its last
+            // state. Held within the Karnopp band, it moves.
             let (xs, vs) = (sim.state().x_m, sim.state().v_mps);
-            x.resize(steps + 1, xs);
-            v.resize(steps + 1, vs);
+            if vs != 0.0 {
+                x.resize(steps + 1, xs);
+                v.resize(steps + 1, vs);
+            }
             break;
         }
         sim.step(&mut |_| {});
@@ -772,6 +777,37 @@ mod tests {
             deadline: Some(Instant::now() + std::time::Duration::from_millis(1)),
         };
         assert!(run(1e5, &soon).is_none(), "stopped part-way");
+    }
+
+    #[test]
+    fn the_path_between_periods_is_the_hermite_cubic() {
+        // Sampled from a cubic motion with its exact speeds, the
+        // interpolant is that cubic, its speed and its acceleration.
+        let (h, n) = (0.005, 40);
+        let x = |s: f64| 0.01 + 0.3 * s - 2.0 * s * s + 7.0 * s * s * s;
+        let v = |s: f64| 0.3 - 4.0 * s + 21.0 * s * s;
+        let acc = |s: f64| -4.0 + 42.0 * s;
+        let at: Vec<f64> = (0..n).map(|k| k as f64 * h).collect();
+        let path = Path::new(
+            h,
+            at.iter().map(|&s| x(s)).collect(),
+            at.iter().map(|&s| v(s)).collect(),
+        );
+        for s in [0.0013, 0.0371, 0.1004, 0.1949] {
+            let (xs, vs, a) = path.at_with_acceleration(s);
+            assert!((xs - x(s)).abs() < 1e-15, "x at {s}: {xs} against {}", x(s));
+            assert!((vs - v(s)).abs() < 1e-12, "v at {s}: {vs} against {}", v(s));
+            assert!(
+                (a - acc(s)).abs() < 1e-9,
+                "a at {s}: {a} against {}",
+                acc(s)
+            );
+        }
+        // Before its start it holds its start, at rest; past its end, its
+        // last state.
+        assert_eq!(path.at_with_acceleration(-0.01), (x(0.0), 0.0, 0.0));
+        let end = (n - 1) as f64 * h;
+        assert_eq!(path.at_with_acceleration(1.0), (x(end), v(end), 0.0));
     }
 
     #[test]

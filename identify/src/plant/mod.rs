@@ -410,6 +410,8 @@ impl Plant {
     /// hundreds of steps per controller period. A step whose Taylor
     /// [`Series`] holds to [`series::SERIES_TOL`] takes the series instead
     /// of RK4's four stages: most steps of a slow slip on a wide drop do.
+    // Inlined into the step, whose state a call every period would spill.
+    #[inline(always)]
     fn slip_rk4(&self, c: &Curve, w0: f64, x0: f64, up: f64, rem: f64) -> (f64, f64, f64, bool) {
         const FLAT: f64 = 36.0;
         // The flow of a 1-D autonomous ODE is monotone, so w can only reach 0
