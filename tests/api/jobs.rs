@@ -11,9 +11,15 @@ fn long_fit_body(trace_id: &Value) -> Value {
     json!({"trace_id": trace_id, "family": "auto", "seed": 1, "options": {"max_evaluations": 1_000_000}})
 }
 
+/// A trace whose `auto` fit runs for seconds (32 minutes logged at 100 Hz:
+/// about 6 s here, 3 s at 16 minutes), so that a test can act on it while it
+/// runs. At 4 minutes the fit took 1.5 s, which a shutdown's grace (1 s)
+/// after half a second of search outlasted.
 async fn setup_long(api: &Api) -> Value {
     let rig = api.create_rig().await;
-    let tr = api.upload_trace(&rig, &synthetic_trace(240.0, 100.0)).await;
+    let tr = api
+        .upload_trace(&rig, &synthetic_trace(1920.0, 100.0))
+        .await;
     tr["id"].clone()
 }
 
