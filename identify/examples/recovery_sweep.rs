@@ -27,6 +27,17 @@ use identify::friction::{Direction, FrictionModel};
 use identify::simulate::{simulate, Record, SimOptions};
 use identify::synthetic::{rig_trace, LoggerOptions};
 
+/// One direction's truth, as magnitudes (N, m/s, N·s/m): its static level,
+/// the exponential's drop, velocity scale and viscous slope, and stiction's
+/// slipping level.
+struct Side {
+    fs_n: f64,
+    df_n: f64,
+    v0_mps: f64,
+    b_nspm: f64,
+    stiction_f0_n: f64,
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let arg = |i: usize, default: &str| args.get(i).cloned().unwrap_or_else(|| default.into());
@@ -44,21 +55,40 @@ fn main() {
         "mirror" => true,
         other => panic!("the eighth argument is `mirror` or nothing, not {other}"),
     };
-    // Per direction (towards +x, towards -x), as magnitudes: the static
-    // level; the exponential's drop, its velocity scale and the viscous
-    // slope; and stiction's slipping level.
-    let (mut plus, mut minus) = ((1.744, 0.35, 0.02, 4.0, 1.45), (1.439, 0.3, 0.03, 3.0, 1.2));
+    let (mut plus, mut minus) = (
+        Side {
+            fs_n: 1.744,
+            df_n: 0.35,
+            v0_mps: 0.02,
+            b_nspm: 4.0,
+            stiction_f0_n: 1.45,
+        },
+        Side {
+            fs_n: 1.439,
+            df_n: 0.3,
+            v0_mps: 0.03,
+            b_nspm: 3.0,
+            stiction_f0_n: 1.2,
+        },
+    );
     if mirror {
         std::mem::swap(&mut plus, &mut minus);
     }
+    let (p, m) = (&plus, &minus);
     let truth = match family.as_str() {
-        "stiction" => {
-            FrictionModel::stiction(plus.0, -minus.0, plus.4, -minus.4, plus.3, minus.3, 0.0)
-        }
-        "exponential" => FrictionModel::exponential(
-            plus.0, -minus.0, plus.1, -minus.1, plus.2, -minus.2, plus.3, minus.3, 0.0,
+        "stiction" => FrictionModel::stiction(
+            p.fs_n,
+            -m.fs_n,
+            p.stiction_f0_n,
+            -m.stiction_f0_n,
+            p.b_nspm,
+            m.b_nspm,
+            0.0,
         ),
-        "coulomb" => FrictionModel::coulomb(plus.0, -minus.0, plus.3, minus.3, 0.0),
+        "exponential" => FrictionModel::exponential(
+            p.fs_n, -m.fs_n, p.df_n, -m.df_n, p.v0_mps, -m.v0_mps, p.b_nspm, m.b_nspm, 0.0,
+        ),
+        "coulomb" => FrictionModel::coulomb(p.fs_n, -m.fs_n, p.b_nspm, m.b_nspm, 0.0),
         other => panic!("FAMILY is stiction, exponential or coulomb, not {other}"),
     }
     .expect("valid model");
@@ -100,8 +130,8 @@ fn main() {
             family: FamilyChoice::Auto,
             static_levels: if pd {
                 StaticLevels::Fixed {
-                    fs_plus_n: plus.0,
-                    fs_minus_n: -minus.0,
+                    fs_plus_n: plus.fs_n,
+                    fs_minus_n: -minus.fs_n,
                     uncertainty_n: [0.0; 2],
                 }
             } else {
