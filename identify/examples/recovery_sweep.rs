@@ -18,11 +18,20 @@
 //! slipping force as the speed goes to zero), the RMS error of the slipping
 //! curve over the speeds reached (as a fraction of Fs), and the parameters
 //! whose reported interval misses the truth while they are called
-//! identifiable.
+//! identifiable; beside the truth's chi-square and the candidates', the
+//! rise of chi-square that bounds an interval.
+//!
+//! With `SWEEP_GROUPS=1` in the environment, a third line per seed says
+//! where the truth's chi-square and the fit's part: their difference summed
+//! over each kind of residual group (slips and breakaway readings, per
+//! direction), then the groups that differ most, each with its time and the
+//! rest position each model's simulation ends at against the logged one.
 use std::sync::atomic::AtomicBool;
 
 use identify::controller::Experiment;
-use identify::fit::{fit, FamilyChoice, FitControl, FitOptions, Objective, StaticLevels};
+use identify::fit::{
+    fit, Evaluation, FamilyChoice, FitControl, FitOptions, Objective, StaticLevels,
+};
 use identify::friction::{Direction, FrictionModel};
 use identify::simulate::{simulate, Record, SimOptions};
 use identify::synthetic::{rig_trace, LoggerOptions};
@@ -178,8 +187,9 @@ fn main() {
             .map(|c| format!("{} {:.1}", c.family.name(), c.cost))
             .collect();
         println!(
-            "seed {seed}: chi2 truth {truth_chi2:.1}, candidates {}",
-            candidates.join(", ")
+            "seed {seed}: chi2 truth {truth_chi2:.1}, candidates {}; interval threshold {:.1}",
+            candidates.join(", "),
+            rep.goodness.interval_delta_chi2
         );
         println!(
             "seed {seed}: {} Fs {:+.2} % / {:+.2} %, F_o {:+.2} % / {:+.2} %, curve {:.2} % / {:.2} %, intervals missing the truth: {}",
@@ -196,5 +206,47 @@ fn main() {
                 misses.join(", ")
             }
         );
+        if std::env::var_os("SWEEP_GROUPS").is_some() {
+            if let Ok(o) = Objective::new(&trace, &exp_fit) {
+                println!(
+                    "seed {seed}: truth - fit, {}",
+                    groups(&o.evaluate(&truth), &o.evaluate(m))
+                );
+            }
+        }
     }
+}
+
+/// Where two models' chi-squares on one trace part (`a` minus `b`): summed
+/// per kind of residual group, then the five groups that differ most.
+fn groups(a: &Evaluation, b: &Evaluation) -> String {
+    let mut kinds: Vec<(String, f64)> = Vec::new();
+    let mut each: Vec<(f64, String)> = Vec::new();
+    for (ga, gb) in a.groups.iter().zip(&b.groups) {
+        let kind = format!("{:?}", ga.kind);
+        let d = ga.chi2 - gb.chi2;
+        match kinds.iter_mut().find(|(k, _)| *k == kind) {
+            Some((_, sum)) => *sum += d,
+            None => kinds.push((kind.clone(), d)),
+        }
+        let rest = match (ga.rest_error_m, gb.rest_error_m) {
+            (Some(ra), Some(rb)) => format!(", rest {:+.1e} / {:+.1e} m", ra, rb),
+            _ => String::new(),
+        };
+        each.push((d, format!("{kind} at {:.1} s {d:+.1}{rest}", ga.t_start_s)));
+    }
+    each.sort_by(|x, y| y.0.abs().total_cmp(&x.0.abs()));
+    format!(
+        "per kind: {}; most: {}",
+        kinds
+            .iter()
+            .map(|(k, d)| format!("{k} {d:+.1}"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        each.iter()
+            .take(5)
+            .map(|(_, l)| l.as_str())
+            .collect::<Vec<_>>()
+            .join("; ")
+    )
 }
