@@ -10,7 +10,7 @@ use std::sync::Mutex;
 use rayon::prelude::*;
 
 use crate::controller::Experiment;
-use crate::friction::Direction;
+use crate::friction::{Direction, FrictionModel};
 
 use super::batch::Residuals;
 use super::objective::{
@@ -43,15 +43,36 @@ const RACE_ITERATIONS: usize = 8;
 /// in χ²; after eight the fits were those of every start run to the end.
 const RACE_FINALISTS: usize = 2;
 
-/// One family's search: grid, Nelder-Mead from the best starts, polish,
-/// intervals. `None` when the caller cancelled it.
-pub(super) fn fit_family(
+/// Where a family's search ended: its best point (the fitted levels at
+/// their quanta' centres), the residuals and the model there, and how the
+/// search went.
+pub(super) struct FamilySearch {
+    z: Vec<f64>,
+    r: Vec<f64>,
+    pub model: FrictionModel,
+    iterations: u64,
+    converged: bool,
+}
+
+impl FamilySearch {
+    /// The search's cost at its best point.
+    pub(super) fn cost(&self) -> f64 {
+        sum_sq(&self.r)
+    }
+}
+
+/// One family's search: grid, Levenberg-Marquardt and Nelder-Mead from
+/// the best starts, polish, the levels to their quanta. `nested`: the fits
+/// of families this one nests, best first, which start its search beside
+/// the grid's best (see below). `None` when the caller cancelled it.
+pub(super) fn search_family(
     obj: &Objective,
     spec: &Spec,
     options: &FitOptions,
     budget: &Budget,
     share: u64,
-) -> Option<(Candidate, Vec<f64>)> {
+    nested: &[FrictionModel],
+) -> Option<FamilySearch> {
     let (m, exp) = (&obj.measured, obj.exp);
     let (searching, reporting) = (budget.search_stop(), budget.report_stop());
     // `None` for a point whose model is invalid, or where `stop` stopped it.
@@ -98,16 +119,29 @@ pub(super) fn fit_family(
     // best two on to the bottom), Nelder-Mead searches around the best of
     // them, and Levenberg-Marquardt finds the bottom. A joint polish over both
     // directions and every shot (the start-up's included) ends it.
+    // A family that nests others starts from their fits as well as from
+    // its own grid: each is a point of this family all but on its
+    // boundary, and the bottom of this family's cost is at or below every
+    // one of them. From the grid alone the general family's search ended
+    // above the exponential's best on val_07 (811.8 against 784.4) and on
+    // five of six seeds of the exponential recovery sweep (by 202-293),
+    // which handed the information criterion a general fit worse than the
+    // simpler one it contains. The nested fits take the place of all but
+    // the grid's best start: they start where the grid's runners-up could
+    // only hope to end.
     let n_starts = options.starts.max(1) + 3;
-    let (starts, scan_evals) = start::starts(
-        m,
-        exp,
-        spec,
-        n_starts,
-        (share / 2) as usize,
-        &spend,
-        &searching,
-    );
+    let own = if nested.is_empty() {
+        n_starts
+    } else {
+        options.starts.max(1).saturating_sub(1).max(1)
+    };
+    let (grid_starts, scan_evals) =
+        start::starts(m, exp, spec, own, (share / 2) as usize, &spend, &searching);
+    let starts: Vec<Vec<f64>> = nested
+        .iter()
+        .map(|model| spec.nesting(model))
+        .chain(grid_starts)
+        .collect();
     let per_direction = share.saturating_sub(scan_evals).max(80) / 2;
     // One direction's search over its half of the parameters, from `from`,
     // with the other half held at `base`, after `before` evaluations of
@@ -264,7 +298,6 @@ pub(super) fn fit_family(
     if !budget.exhausted() {
         let _ = marquardt::polish(&res, &z_joint, 8);
     }
-    let k = spec.len();
     let (z, r) = match seen.into_inner().unwrap_or_else(|e| e.into_inner()) {
         Some((_, z, r)) => (z, r),
         None => {
@@ -290,6 +323,33 @@ pub(super) fn fit_family(
     let model = spec
         .model(&z)
         .expect("the transforms keep parameters valid");
+    Some(FamilySearch {
+        z,
+        r,
+        model,
+        iterations,
+        converged,
+    })
+}
+
+/// A searched family's candidate: its cost as the rig's, its intervals and
+/// goodness, out of the reserve. `None` when the caller cancelled it.
+pub(super) fn report_family(
+    obj: &Objective,
+    spec: &Spec,
+    budget: &Budget,
+    found: FamilySearch,
+) -> Option<(Candidate, Vec<f64>)> {
+    let (m, exp) = (&obj.measured, obj.exp);
+    let reporting = budget.report_stop();
+    let k = spec.len();
+    let FamilySearch {
+        z,
+        r,
+        model,
+        iterations,
+        converged,
+    } = found;
     // The cost reported is the rig's (the same, but for rounding, where the
     // levels were snapped; a level given from the sticking limits need not
     // be a quantum's centre).

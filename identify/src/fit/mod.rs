@@ -16,7 +16,9 @@
 //! 2. [`params::Spec`]: each family's parameters and their transforms;
 //! 3. [`start::starts`]: a grid over each family's curve, per direction;
 //! 4. [`marquardt`]: Levenberg-Marquardt takes the best starts down their
-//!    valleys (raced: eight iterations each, the best two on), and
+//!    valleys (raced: eight iterations each, the best two on; the general
+//!    family's starts are the stiction and exponential fits, which it
+//!    nests, and its grid's best), and
 //!    [`search::nelder_mead`], argmin's Nelder-Mead, searches around the
 //!    best of them before Levenberg-Marquardt finds the bottom;
 //! 5. [`quantum`]: each fitted static level to the centre of its output
@@ -50,7 +52,8 @@ use crate::trace::{Trace, TraceAnalysis};
 
 pub use evaluation::{evaluate, Evaluation, Objective, ResidualGroup, ResidualKind};
 use family::{
-    fit_family, intervals, level_shifts, walk_reserve, ASSUMPTIONS, INTERVAL_DELTA_CHI2, WALK_ROOM,
+    intervals, level_shifts, report_family, search_family, walk_reserve, FamilySearch, ASSUMPTIONS,
+    INTERVAL_DELTA_CHI2, WALK_ROOM,
 };
 use objective::{residuals, Shots};
 use params::Spec;
@@ -472,14 +475,62 @@ pub fn fit(
     // 0.54 s against 0.56 s in Family::ALL's order, medians of ten).
     let mut order: Vec<Spec> = specs;
     order.sort_by_key(|s| std::cmp::Reverse(s.len()));
-    let searched: Option<Vec<Searched>> = order
+    let mines: Vec<Budget> = order
+        .iter()
+        .map(|spec| budget.share(budget.search_max * spec.len() as u64 / weight))
+        .collect();
+    // The general family nests stiction and the exponential: it is searched
+    // from their fits (best first) as well as from its own grid
+    // ([`family::search_family`]), so that its cost is not left above
+    // theirs. Their searches come first, side by side; then the general
+    // search runs beside every report and Coulomb's search, which need
+    // nothing from it and keep the other core busy.
+    let general = order
+        .iter()
+        .position(|s| s.family == Family::General)
+        .filter(|_| families.len() > 1);
+    let feeds =
+        |s: &Spec| general.is_some() && matches!(s.family, Family::Stiction | Family::Exponential);
+    let first: Vec<(usize, Option<FamilySearch>)> = (0..order.len())
         .into_par_iter()
-        .map(|spec| {
-            let mine = budget.share(budget.search_max * spec.len() as u64 / weight);
-            let (mut c, z) = fit_family(&obj, &spec, options, &mine, share)?;
+        .filter(|&i| feeds(&order[i]))
+        .map(|i| {
+            (
+                i,
+                search_family(&obj, &order[i], options, &mines[i], share, &[]),
+            )
+        })
+        .collect();
+    if first.iter().any(|(_, f)| f.is_none()) {
+        return Err(Error::Cancelled);
+    }
+    let mut nested: Vec<(f64, FrictionModel)> = first
+        .iter()
+        .filter_map(|(_, f)| f.as_ref())
+        .map(|f| (f.cost(), f.model))
+        .collect();
+    nested.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let nested: Vec<FrictionModel> = nested.into_iter().map(|(_, m)| m).collect();
+    let mut slots: Vec<Option<FamilySearch>> = (0..order.len()).map(|_| None).collect();
+    for (i, f) in first {
+        slots[i] = f;
+    }
+    let searched: Option<Vec<Searched>> = slots
+        .into_par_iter()
+        .enumerate()
+        .map(|(i, found)| {
+            let (spec, mine) = (&order[i], &mines[i]);
+            let found = match found {
+                Some(f) => f,
+                None => {
+                    let from: &[FrictionModel] = if general == Some(i) { &nested } else { &[] };
+                    search_family(&obj, spec, options, mine, share, from)?
+                }
+            };
+            let (mut c, z) = report_family(&obj, spec, mine, found)?;
             c.evaluations = mine.evaluations.load(Ordering::Relaxed);
             let family = c.family;
-            Some(((c, spec, mine.capped()), (family, z)))
+            Some(((c, spec.clone(), mine.capped()), (family, z)))
         })
         .collect();
     let (results, best_points): (Vec<(Candidate, Spec, bool)>, Vec<BestPoint>) = match searched {

@@ -43,6 +43,11 @@ pub(crate) struct Param {
 /// pushed there is at its bound, not estimated.
 pub(crate) const Z_SATURATED: f64 = 8.0;
 
+/// `|z|` at which [`Spec::nesting`] holds a parameter that the nested
+/// family has on a bound: the logistic's value is within 0.1 % of the
+/// bound there, and its slope not yet flat enough to trap a descent.
+pub(crate) const NESTED_Z: f64 = 7.0;
+
 impl Param {
     /// Unconstrained `z` → bounded value: bounds are held by the transform,
     /// never by clipping.
@@ -240,6 +245,21 @@ impl Spec {
             .collect()
     }
 
+    /// The point of this family nearest `model`, a fit of a family this
+    /// one nests (stiction or exponential in `general`): each parameter's
+    /// `z` of its value in `model`, held within [`NESTED_Z`] of the
+    /// transform's centre, where a value on a bound (the exponential's
+    /// slipping level at breakaway, stiction's drop) would put it at
+    /// infinity. The model there differs from `model` by a tenth of a per
+    /// cent of the parameter's range.
+    pub(crate) fn nesting(&self, model: &FrictionModel) -> Vec<f64> {
+        self.params
+            .iter()
+            .zip(self.values_of(model))
+            .map(|(p, v)| p.z(v).clamp(-NESTED_Z, NESTED_Z))
+            .collect()
+    }
+
     /// A parameter as the model reports it (N for levels and drops, signed
     /// m/s for velocity scales), from its own value in `model`'s context.
     pub(crate) fn reported(&self, p: &Param, v: f64, model: &FrictionModel) -> f64 {
@@ -288,6 +308,35 @@ mod tests {
             ..p
         };
         assert!((q.value(q.z(-1.3)) + 1.3).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_nested_fit_embeds_in_general_within_a_fifth_of_a_per_cent() {
+        let spec = Spec::new(Family::General, (1.744, -1.439), true, 100.0, 0.0);
+        let nested = [
+            FrictionModel::exponential(1.744, -1.439, 0.35, -0.3, 0.02, -0.03, 4.0, 3.0, 0.0),
+            FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0),
+        ];
+        for model in nested.map(|m| m.unwrap()) {
+            let z = spec.nesting(&model);
+            assert!(z.iter().all(|z| z.abs() <= NESTED_Z), "{z:?}");
+            let embedded = spec.model(&z).unwrap();
+            assert_eq!(embedded.family(), Family::General);
+            // The slipping force over the speeds a slip reaches, and the
+            // static levels, within 0.2 % of the static level.
+            for v in [1e-6, 1e-3, 0.01, 0.05, 0.2] {
+                for v in [v, -v] {
+                    let (a, b) = (model.slipping_force(v), embedded.slipping_force(v));
+                    assert!(
+                        (a - b).abs() <= 2e-3 * 1.744,
+                        "{:?} at {v}: {a} vs {b}",
+                        model.family()
+                    );
+                }
+            }
+            assert_eq!(embedded.fs_plus_n(), model.fs_plus_n());
+            assert_eq!(embedded.fs_minus_n(), model.fs_minus_n());
+        }
     }
 
     #[test]
