@@ -133,7 +133,7 @@ pub(super) fn search_family(
     let own = if nested.is_empty() {
         n_starts
     } else {
-        options.starts.max(1).saturating_sub(1).max(1)
+        options.starts.saturating_sub(1).max(1)
     };
     let (grid_starts, scan_evals) =
         start::starts(m, exp, spec, own, (share / 2) as usize, &spend, &searching);

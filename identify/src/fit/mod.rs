@@ -491,30 +491,25 @@ pub fn fit(
         .filter(|_| families.len() > 1);
     let feeds =
         |s: &Spec| general.is_some() && matches!(s.family, Family::Stiction | Family::Exponential);
-    let first: Vec<(usize, Option<FamilySearch>)> = (0..order.len())
+    // Per family, its search where it feeds the general one (`None` for
+    // the others), `Some(None)` where the caller cancelled it.
+    let first: Vec<Option<Option<FamilySearch>>> = (0..order.len())
         .into_par_iter()
-        .filter(|&i| feeds(&order[i]))
         .map(|i| {
-            (
-                i,
-                search_family(&obj, &order[i], options, &mines[i], share, &[]),
-            )
+            feeds(&order[i]).then(|| search_family(&obj, &order[i], options, &mines[i], share, &[]))
         })
         .collect();
-    if first.iter().any(|(_, f)| f.is_none()) {
+    if first.iter().any(|f| matches!(f, Some(None))) {
         return Err(Error::Cancelled);
     }
-    let mut nested: Vec<(f64, FrictionModel)> = first
+    let slots: Vec<Option<FamilySearch>> = first.into_iter().map(Option::flatten).collect();
+    let mut nested: Vec<(f64, FrictionModel)> = slots
         .iter()
-        .filter_map(|(_, f)| f.as_ref())
+        .flatten()
         .map(|f| (f.cost(), f.model))
         .collect();
     nested.sort_by(|a, b| a.0.total_cmp(&b.0));
     let nested: Vec<FrictionModel> = nested.into_iter().map(|(_, m)| m).collect();
-    let mut slots: Vec<Option<FamilySearch>> = (0..order.len()).map(|_| None).collect();
-    for (i, f) in first {
-        slots[i] = f;
-    }
     let searched: Option<Vec<Searched>> = slots
         .into_par_iter()
         .enumerate()
