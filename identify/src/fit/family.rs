@@ -19,7 +19,7 @@ use super::objective::{
 };
 use super::params::{self, Spec};
 use super::search::{nelder_mead, Budget};
-use super::shots::{ix, Measured};
+use super::shots::{ix, Measured, Shot};
 use super::{marquardt, quantum, start, uncertainty};
 use super::{Candidate, FitOptions, Objective, ParamEstimate, StopReason};
 
@@ -260,38 +260,58 @@ pub(super) fn search_family(
         polished
     };
     let both = searched(Direction::Positive) && searched(Direction::Negative);
-    if m.shots.iter().any(|s| s.direction().is_none()) || !both {
-        // A start-up shot is shaped by both curves: the directions in turn,
-        // each from where the other left its half, then a second sweep
-        // from there settles the coupling. (With one direction to search,
-        // the turns are that one's alone.)
-        let sweeps = if m.shots.iter().any(|s| s.direction().is_none()) {
-            2
-        } else {
-            1
-        };
-        let plan = (0..sweeps).flat_map(|k| [(k, Direction::Positive), (k, Direction::Negative)]);
+    // A start-up shot is shaped by both curves where it moves both ways: a
+    // second sweep of both directions, from where the first left them,
+    // settles the coupling.
+    let startup = m.shots.iter().any(|s| s.direction().is_none());
+    let coupled = m
+        .shots
+        .iter()
+        .any(|s| s.direction().is_none() && moves_both_ways(m, exp, s));
+    let sweeps = if startup { 2 } else { 1 };
+    if !both || coupled {
+        // The directions in turn, each from where the other left its
+        // half: a start-up that hunts across zero is where one direction's
+        // fit decides what the other's sees (val_02's Coulomb start-up:
+        // searched side by side, its halves ended at 37038 against 304).
         let mut before = 0;
-        for (sweep, d) in plan {
-            let here = [z_joint.clone()];
-            let from: &[Vec<f64>] = if sweep == 0 { &starts } else { &here };
-            let found = direction(d, &z_joint, from, budget, before);
-            before = apply(&mut z_joint, found);
+        for sweep in 0..sweeps {
+            for d in [Direction::Positive, Direction::Negative] {
+                let here = [z_joint.clone()];
+                let from: &[Vec<f64>] = if sweep == 0 { &starts } else { &here };
+                let found = direction(d, &z_joint, from, budget, before);
+                before = apply(&mut z_joint, found);
+            }
         }
     } else {
-        // Without one, the two halves are apart (the joint polish below
-        // takes up what little a slip that reverses shares): side by side,
-        // each on half of what is left, so that the threads' timing never
-        // decides which of them a cap cuts.
-        let left = budget.remaining();
-        let (plus, minus) = (budget.share(left / 2), budget.share(left - left / 2));
-        let base = z_joint.clone();
-        let (found_plus, found_minus) = rayon::join(
-            || direction(Direction::Positive, &base, &starts, &plus, 0),
-            || direction(Direction::Negative, &base, &starts, &minus, 0),
-        );
-        apply(&mut z_joint, found_plus);
-        apply(&mut z_joint, found_minus);
+        // The two halves side by side, each from the same point and on
+        // half of what the sweep may spend, so that the threads' timing
+        // never decides which of them a cap cuts. A start-up that moves
+        // one way only is shaped by that way's curve alone, so it adds
+        // a constant to the other's cost, and the halves' searches are
+        // those they would be in turn (val_06: every fit the same, its
+        // four searches of a family no longer one after another).
+        let mut before = 0;
+        for sweep in 0..sweeps {
+            let left = budget.remaining();
+            // The first of two sweeps searches from every start; the
+            // second, from one point, spends far less.
+            let pool = if sweep + 1 == sweeps {
+                left
+            } else {
+                left - left / 4
+            };
+            let (plus, minus) = (budget.share(pool / 2), budget.share(pool - pool / 2));
+            let here = [z_joint.clone()];
+            let from: &[Vec<f64>] = if sweep == 0 { &starts } else { &here };
+            let base = z_joint.clone();
+            let (found_plus, found_minus) = rayon::join(
+                || direction(Direction::Positive, &base, from, &plus, before),
+                || direction(Direction::Negative, &base, from, &minus, before),
+            );
+            apply(&mut z_joint, found_plus);
+            before = apply(&mut z_joint, found_minus);
+        }
     }
     // The joint polish, where the budget allows; then the best point seen.
     let _ = res.at(&z_joint);
@@ -330,6 +350,22 @@ pub(super) fn search_family(
         iterations,
         converged,
     })
+}
+
+/// Whether the log of `shot` moves both ways: rises and falls, each by
+/// more than the log's resolution (two position quanta, or five of its
+/// standard errors), so that neither is a reading's flicker.
+fn moves_both_ways(m: &Measured, exp: &Experiment, shot: &Shot) -> bool {
+    let step = (2.0 * exp.quantization.position_m).max(5.0 * m.sigma_x_m);
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    let (mut rose, mut fell) = (false, false);
+    for &x in &m.x[shot.first..shot.last] {
+        lo = lo.min(x);
+        hi = hi.max(x);
+        rose |= x - lo > step;
+        fell |= hi - x > step;
+    }
+    rose && fell
 }
 
 /// A searched family's candidate: its cost as the rig's, its intervals and
@@ -561,4 +597,49 @@ fn assumption_shifts(m: &Measured, exp: &Experiment) -> [Assumptions; ASSUMPTION
         out[2 + k].reading_shift_n[k] = uniform(0.5 * (q + climb(d)));
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fit::shots::{ControllerNoise, ShotStart};
+
+    /// A start-up's log, `x` sampled at 100 Hz, as one shot.
+    fn startup(x: Vec<f64>) -> Measured {
+        let n = x.len();
+        Measured {
+            t: (0..n).map(|i| 0.01 * i as f64).collect(),
+            x,
+            sigma_x_m: 1e-4,
+            shots: vec![Shot {
+                start: ShotStart::Known,
+                first: 0,
+                last: n,
+                mid_t_s: 0.0,
+                mid_x_m: 0.0,
+                rest_x_m: 0.0,
+                departure_s: 0.0,
+                force_ramp: None,
+                force_noise_n: 0.0,
+                force_noise_robust_n: 0.0,
+            }],
+            readings: [None, None],
+            noise: ControllerNoise::default(),
+        }
+    }
+
+    #[test]
+    fn a_start_up_that_hunts_across_zero_moves_both_ways_and_a_flicker_does_not() {
+        let exp = Experiment::table_4_10();
+        let q = exp.quantization.position_m;
+        let at = |m: &Measured| moves_both_ways(m, &exp, &m.shots[0]);
+        // From 0.2 m down to rest at -3 mm, then a reading flickering by a
+        // quantum: one way.
+        let mut x: Vec<f64> = (0..100).map(|i| 0.2 - 0.00203 * i as f64).collect();
+        x.extend((0..50).map(|i| -0.003 + q * (i % 2) as f64));
+        assert!(!at(&startup(x.clone())));
+        // Overshoot past zero and back: both ways.
+        x.extend((0..40).map(|i| -0.003 + 0.0002 * i as f64));
+        assert!(at(&startup(x)));
+    }
 }

@@ -12,6 +12,8 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
+use rayon::prelude::*;
+
 use crate::controller::{breakaway_threshold, quantize_nearest, Experiment, Rounding};
 use crate::friction::{Direction, FrictionModel};
 use crate::simulate::Simulator;
@@ -378,33 +380,82 @@ fn tau_bounds(m: &Measured, shot: &Shot) -> (f64, f64) {
     }
 }
 
+/// The sums of squares (m²) of a shot's still parts, its samples before
+/// the simulated slip leaves (`..a`, against the start) and after it comes
+/// to rest (`c..`, against the rest): kept from one slide to the next,
+/// which moves `a` and `c` by a few samples, so that only those are
+/// summed again. The still parts are most of a window.
+struct Still {
+    a: usize,
+    c: usize,
+    pre: f64,
+    post: f64,
+}
+
+impl Still {
+    /// Nothing summed: no sample before, none after.
+    fn new(n: usize) -> Self {
+        Still {
+            a: 0,
+            c: n,
+            pre: 0.0,
+            post: 0.0,
+        }
+    }
+
+    /// The sums for the parts `..a` and `c..` of `x`.
+    fn move_to(&mut self, x: &[f64], (x0, xr): (f64, f64), a: usize, c: usize) {
+        let sq = |xs: &[f64], at: f64| xs.iter().map(|&xi| (xi - at) * (xi - at)).sum::<f64>();
+        if a >= self.a {
+            self.pre += sq(&x[self.a..a], x0);
+        } else {
+            self.pre -= sq(&x[a..self.a], x0);
+        }
+        if c <= self.c {
+            self.post += sq(&x[c..self.c], xr);
+        } else {
+            self.post -= sq(&x[self.c..c], xr);
+        }
+        // An empty part sums to nothing, not to what the subtractions
+        // left of their rounding.
+        if a == 0 {
+            self.pre = 0.0;
+        }
+        if c == x.len() {
+            self.post = 0.0;
+        }
+        (self.a, self.c) = (a, c);
+    }
+}
+
 /// Sum of squares (m²) of the shot's misfit with its breakaway at `tau`,
 /// and the terms of the slide: `Σ r v` and `Σ (v² - r a)` (half the first
 /// and second derivatives of the sum in `tau`), the second replaced by
-/// Gauss-Newton's `Σ v²` where it is not positive.
+/// Gauss-Newton's `Σ v²` where it is not positive; and the moving part's
+/// bounds `(a, c)`.
 ///
 /// Only the samples the simulated slip moves through are interpolated: the
 /// window's stick before it and its rest after it (most of the window) are
-/// constants, which add to the sum of squares and to neither slope.
+/// constants, which add to the sum of squares ([`Still`]) and to neither
+/// slope.
 ///
-/// Each sample's misfit (m) goes to `r`, one per sample of the shot: the
-/// alignment keeps those of the slide it settles on as the residuals.
+/// The moving samples' misfits (m) go to `r[a..c]`, one per sample of the
+/// shot; [`fill_still`] writes the others for the slide kept.
 #[inline]
-fn misfit(m: &Measured, shot: &Shot, path: &Path, tau: f64, r: &mut [f64]) -> (f64, f64, f64) {
+fn misfit(
+    m: &Measured,
+    shot: &Shot,
+    path: &Path,
+    tau: f64,
+    r: &mut [f64],
+    still: &mut Still,
+) -> (f64, f64, f64, (usize, usize)) {
     let t = &m.t[shot.first..shot.last];
     let x = &m.x[shot.first..shot.last];
     let a = t.partition_point(|&ti| ti - tau <= path.still_to_s);
     let c = a + t[a..].partition_point(|&ti| ti - tau < path.rest_from_s);
-    let (x0, xr) = (path.x[0], path.rest_x_m());
-    let mut sse = 0.0;
-    for (ri, &xi) in r[..a].iter_mut().zip(&x[..a]) {
-        *ri = xi - x0;
-        sse += *ri * *ri;
-    }
-    for (ri, &xi) in r[c..].iter_mut().zip(&x[c..]) {
-        *ri = xi - xr;
-        sse += *ri * *ri;
-    }
+    still.move_to(x, (path.x[0], path.rest_x_m()), a, c);
+    let mut sse = still.pre + still.post;
     let (mut g, mut h, mut ra) = (0.0, 0.0, 0.0);
     for ((ri, &ti), &xi) in r[a..c].iter_mut().zip(&t[a..c]).zip(&x[a..c]) {
         let (xs, vs, acc) = path.at_with_acceleration(ti - tau);
@@ -415,7 +466,20 @@ fn misfit(m: &Measured, shot: &Shot, path: &Path, tau: f64, r: &mut [f64]) -> (f
         h += vs * vs;
         ra += e * acc;
     }
-    (sse, g, if h - ra > 0.0 { h - ra } else { h })
+    (sse, g, if h - ra > 0.0 { h - ra } else { h }, (a, c))
+}
+
+/// The still parts' misfits (m), outside the moving part `(a, c)` that
+/// [`misfit`] wrote.
+fn fill_still(m: &Measured, shot: &Shot, path: &Path, (a, c): (usize, usize), r: &mut [f64]) {
+    let x = &m.x[shot.first..shot.last];
+    let (x0, xr) = (path.x[0], path.rest_x_m());
+    for (ri, &xi) in r[..a].iter_mut().zip(&x[..a]) {
+        *ri = xi - x0;
+    }
+    for (ri, &xi) in r[c..].iter_mut().zip(&x[c..]) {
+        *ri = xi - xr;
+    }
 }
 
 /// The slide that fits the shot best, and each sample's misfit there (m).
@@ -437,7 +501,8 @@ pub(crate) fn align(m: &Measured, shot: &Shot, path: &Path) -> (f64, Vec<f64>) {
     let mut tau = tau0.clamp(lo, hi);
     let n = shot.last - shot.first;
     let (mut best, mut trial) = (vec![0.0; n], vec![0.0; n]);
-    let (mut sse, mut g, mut h) = misfit(m, shot, path, tau, &mut best);
+    let mut still = Still::new(n);
+    let (mut sse, mut g, mut h, mut moving) = misfit(m, shot, path, tau, &mut best, &mut still);
     for _ in 0..8 {
         if h <= 0.0 {
             break;
@@ -452,10 +517,10 @@ pub(crate) fn align(m: &Measured, shot: &Shot, path: &Path) -> (f64, Vec<f64>) {
         let mut accepted = false;
         for _ in 0..4 {
             let next = (tau + step).clamp(lo, hi);
-            let (s2, g2, h2) = misfit(m, shot, path, next, &mut trial);
+            let (s2, g2, h2, at) = misfit(m, shot, path, next, &mut trial, &mut still);
             if s2 <= sse {
                 let moved = (next - tau).abs();
-                (tau, sse, g, h) = (next, s2, g2, h2);
+                (tau, sse, g, h, moving) = (next, s2, g2, h2, at);
                 std::mem::swap(&mut best, &mut trial);
                 accepted = moved > 1e-7;
                 break;
@@ -466,6 +531,7 @@ pub(crate) fn align(m: &Measured, shot: &Shot, path: &Path) -> (f64, Vec<f64>) {
             break;
         }
     }
+    fill_still(m, shot, path, moving, &mut best);
     (tau, best)
 }
 
@@ -505,6 +571,30 @@ pub(crate) fn fit_shot(
         misfit_m,
     })
 }
+
+/// [`fit_shot`] of each of `shots`, in their order; `None` where `stop`
+/// stopped one. The shots are independent, so they share the cores: a
+/// search's chain of evaluations otherwise leaves one idle wherever it
+/// runs alone (the last direction of the last family). Each shot's fit is
+/// the same wherever it runs, and they are combined in order after.
+pub(crate) fn fit_shots(
+    m: &Measured,
+    exp: &Experiment,
+    model: &FrictionModel,
+    shots: &[&Shot],
+    assume: &Assumptions,
+    stop: &Stop,
+) -> Option<Vec<ShotFit>> {
+    shots
+        .par_iter()
+        .with_min_len(SHOTS_PER_TASK)
+        .map(|s| fit_shot(m, exp, model, s, assume, stop))
+        .collect()
+}
+
+/// The fewest shots a task of [`fit_shots`] takes: a slip's simulation is
+/// some ten microseconds, a task's hand-over under a microsecond.
+const SHOTS_PER_TASK: usize = 2;
 
 /// Pushes the shot's residuals (in standard errors).
 pub(crate) fn shot_residuals(m: &Measured, f: &ShotFit, out: &mut Vec<f64>) {
@@ -597,8 +687,6 @@ pub(crate) fn residuals_assuming(
     assume: &Assumptions,
     stop: &Stop,
 ) -> Option<Vec<f64>> {
-    let mut out = Vec::with_capacity(m.x.len().min(1 << 20));
-    let mut sums: ReadingSums = [(0.0, 0); 2];
     // Only a sampled cost needs the count; every other takes all it takes.
     let slips = if matches!(which, Shots::Sampled(_)) {
         m.shots
@@ -608,17 +696,24 @@ pub(crate) fn residuals_assuming(
     } else {
         0
     };
-    let (mut k, mut taken) = (0, 0);
-    for shot in m.shots.iter().filter(|s| takes(which, s)) {
-        if shot.direction().is_some() {
-            k += 1;
-            if !samples_of(which, k - 1, slips) {
-                continue;
+    let mut k = 0;
+    let chosen: Vec<&Shot> = m
+        .shots
+        .iter()
+        .filter(|s| takes(which, s))
+        .filter(|s| {
+            s.direction().is_none() || {
+                k += 1;
+                samples_of(which, k - 1, slips)
             }
-            taken += 1;
-        }
-        let f = fit_shot(m, exp, model, shot, assume, stop)?;
-        shot_residuals(m, &f, &mut out);
+        })
+        .collect();
+    let taken = chosen.iter().filter(|s| s.direction().is_some()).count();
+    let fits = fit_shots(m, exp, model, &chosen, assume, stop)?;
+    let mut out = Vec::with_capacity(m.x.len().min(1 << 20));
+    let mut sums: ReadingSums = [(0.0, 0); 2];
+    for (shot, f) in chosen.iter().zip(&fits) {
+        shot_residuals(m, f, &mut out);
         add_reading(&mut sums, m, exp, model, shot, f.tau_s, assume);
     }
     let share = if slips > 0 {
@@ -642,11 +737,10 @@ pub(crate) fn pass(
     stop: &Stop,
 ) -> Option<(Vec<ShotFit>, [Option<f64>; 2])> {
     let mut sums: ReadingSums = [(0.0, 0); 2];
-    let mut fits = Vec::with_capacity(m.shots.len());
-    for shot in &m.shots {
-        let f = fit_shot(m, exp, model, shot, assume, stop)?;
+    let shots: Vec<&Shot> = m.shots.iter().collect();
+    let fits = fit_shots(m, exp, model, &shots, assume, stop)?;
+    for (shot, f) in shots.iter().zip(&fits) {
         add_reading(&mut sums, m, exp, model, shot, f.tau_s, assume);
-        fits.push(f);
     }
     let r = [Direction::Positive, Direction::Negative].map(|d| reading_residual(m, &sums, d));
     Some((fits, r))
@@ -898,5 +992,74 @@ mod tests {
         assert!(samples_of(Shots::Sampled(d), 1, MIN_SAMPLED - 1));
         assert!(!samples_of(Shots::Sampled(d), 1, MIN_SAMPLED));
         assert!(samples_of(Shots::Breaking(d), 1, MIN_SAMPLED));
+    }
+
+    #[test]
+    fn the_still_parts_sums_kept_from_slide_to_slide_are_the_direct_sums() {
+        let x: Vec<f64> = (0..60)
+            .map(|i| 0.01 + 1e-4 * ((i * 37 % 11) as f64))
+            .collect();
+        let (x0, xr) = (0.0105, 0.0109);
+        let direct = |a: usize, c: usize| {
+            x[..a].iter().map(|v| (v - x0).powi(2)).sum::<f64>()
+                + x[c..].iter().map(|v| (v - xr).powi(2)).sum::<f64>()
+        };
+        // What rounding scales with: the sums of every sample's square.
+        let scale = direct(x.len(), 0);
+        let mut still = Still::new(x.len());
+        for (a, c) in [
+            (10, 40),
+            (12, 38),
+            (7, 45),
+            (7, 45),
+            (0, 60),
+            (30, 30),
+            (9, 41),
+        ] {
+            still.move_to(&x, (x0, xr), a, c);
+            let want = direct(a, c);
+            let got = still.pre + still.post;
+            assert!(
+                (got - want).abs() <= 1e-13 * scale,
+                "({a}, {c}): {got} against {want}"
+            );
+        }
+        still.move_to(&x, (x0, xr), 0, 60);
+        assert_eq!(still.pre + still.post, 0.0, "nothing still, nothing summed");
+    }
+
+    #[test]
+    fn shots_fitted_side_by_side_are_those_fitted_one_by_one() {
+        use crate::synthetic::{rig_trace, LoggerOptions};
+        let truth = FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0).unwrap();
+        let rig = Experiment::table_4_10();
+        let log = LoggerOptions {
+            noise_m: 5e-5,
+            controller_noise_m: 7.5e-5,
+            skip_s: 30.0,
+            seed: 5,
+            ..LoggerOptions::new(120.0, 100.0)
+        };
+        let trace = rig_trace(&truth, &rig, &log).unwrap();
+        let exp = rig.with_initial_state(None).unwrap();
+        let obj = crate::fit::Objective::new(&trace, &exp).unwrap();
+        let m = &obj.measured;
+        assert!(m.shots.len() >= 8, "{} shots", m.shots.len());
+        let model = FrictionModel::stiction(1.75, -1.43, 1.4, -1.25, 3.0, 4.0, 0.0).unwrap();
+        let none = &Assumptions::NONE;
+        let mut serial = Vec::new();
+        let mut sums: ReadingSums = [(0.0, 0); 2];
+        for shot in &m.shots {
+            let f = fit_shot(m, &exp, &model, shot, none, &Stop::NEVER).unwrap();
+            shot_residuals(m, &f, &mut serial);
+            add_reading(&mut sums, m, &exp, &model, shot, f.tau_s, none);
+        }
+        for d in [Direction::Positive, Direction::Negative] {
+            serial.extend(reading_residual(m, &sums, d));
+        }
+        for _ in 0..3 {
+            let side_by_side = residuals(m, &exp, &model, Shots::All, &Stop::NEVER).unwrap();
+            assert_eq!(side_by_side, serial, "to the bit, whatever the threads do");
+        }
     }
 }
