@@ -29,7 +29,9 @@ use rayon::prelude::*;
 use crate::controller::{Experiment, InitialState, Law};
 use crate::error::{finite, Error, Result};
 use crate::friction::FrictionModel;
-use crate::simulate::{run, Record, SimOptions, Simulator, Trajectory};
+use crate::simulate::{
+    run, run_until, sticks_of, Event, EventKind, Record, SimOptions, Simulator, Trajectory,
+};
 
 /// The compensator's settings.
 #[derive(Debug, Clone, PartialEq)]
@@ -379,21 +381,89 @@ fn simulate_from(
     ))
 }
 
-/// Describes the PID motion from its dwelling sticks.
-fn pid_run(label: &str, x0: f64, traj: &Trajectory, band: f64, q: f64) -> PidRun {
-    let sticks: Vec<(f64, f64)> = traj
-        .sticks()
+/// The dwelling sticks among `events`, `(t_s, x_m)`.
+fn dwelling_sticks(events: &[Event]) -> Vec<(f64, f64)> {
+    sticks_of(events)
         .iter()
         .filter(|(s, b)| b.is_none_or(|b| b.t_s > s.t_s))
         .map(|(s, _)| (s.t_s, s.x_m))
-        .collect();
-    let plus: Vec<(f64, f64)> = sticks.iter().copied().filter(|s| s.1 > 0.0).collect();
-    // Peak-to-peak of one cycle: a stick at x > 0 and the stick after it.
-    let cycles: Vec<f64> = sticks
+        .collect()
+}
+
+/// Peak to peak of each cycle among `sticks`: a stick at x > 0 and the
+/// stick after it.
+fn cycles_of(sticks: &[(f64, f64)]) -> Vec<f64> {
+    sticks
         .windows(2)
         .filter(|w| w[0].1 > 0.0 && w[1].1 < 0.0)
         .map(|w| w[0].1 - w[1].1)
-        .collect();
+        .collect()
+}
+
+/// The cycles a PID run shows, agreeing, before it may end early.
+const STEADY_CYCLES: usize = 6;
+
+/// Whether a PID run's `events` end in a cycle that has settled: the last
+/// [`STEADY_CYCLES`] peak-to-peaks within two position quanta (`q`, m) of
+/// each other, and the later half of them no smaller than the earlier
+/// (beyond a quarter quantum), since a cycle that still decays, as
+/// Coulomb's do ever more slowly, is not yet what the run is for. Asked
+/// only after a breakaway, when every stick's dwell is known. A run that
+/// never settles so runs its whole time; one that does ends with the same
+/// verdict, amplitude and period as its whole time gives, to the
+/// quantization.
+fn steady_cycle(events: &[Event], q: f64) -> bool {
+    if !matches!(
+        events.last().map(|e| e.kind),
+        Some(EventKind::Breakaway { .. })
+    ) {
+        return false;
+    }
+    let cycles = cycles_of(&dwelling_sticks(events));
+    let Some(last) = cycles
+        .len()
+        .checked_sub(STEADY_CYCLES)
+        .map(|k| &cycles[k..])
+    else {
+        return false;
+    };
+    let (lo, hi) = last
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &c| {
+            (lo.min(c), hi.max(c))
+        });
+    let half = STEADY_CYCLES / 2;
+    let mean = |c: &[f64]| c.iter().sum::<f64>() / c.len() as f64;
+    hi - lo <= 2.0 * q && mean(&last[half..]) >= mean(&last[..half]) - 0.25 * q
+}
+
+/// [`simulate_from`] under PID, ended early where the cycle has settled
+/// ([`steady_cycle`]): a limit cycle shows its amplitude in a few periods
+/// of the `duration_s` that a slow Coulomb decay needs.
+fn simulate_pid_from(
+    model: &FrictionModel,
+    exp: &Experiment,
+    x0: f64,
+    duration_s: f64,
+    q: f64,
+) -> Result<Trajectory> {
+    let e = exp.with_initial_state(Some(InitialState {
+        x_m: x0,
+        v_mps: 0.0,
+    }))?;
+    let mut sim = Simulator::new(model, &e);
+    Ok(run_until(
+        &mut sim,
+        &SimOptions::new(duration_s, Record::EveryPeriod)?,
+        &mut |events| steady_cycle(events, q),
+    ))
+}
+
+/// Describes the PID motion from its dwelling sticks.
+fn pid_run(label: &str, x0: f64, traj: &Trajectory, band: f64, q: f64) -> PidRun {
+    let sticks = dwelling_sticks(&traj.events);
+    let plus: Vec<(f64, f64)> = sticks.iter().copied().filter(|s| s.1 > 0.0).collect();
+    let cycles = cycles_of(&sticks);
     let period_s = (plus.len() >= 2).then(|| plus[plus.len() - 1].0 - plus[plus.len() - 2].0);
     let peak_to_peak_m = cycles.last().copied();
     let (limit_cycle, description) = match cycles.len() {
@@ -546,7 +616,7 @@ pub fn verify(
             let runs: Vec<PidRun> = models
                 .par_iter()
                 .map(|(label, model)| {
-                    let traj = simulate_from(model, &e, x0, options.pid_duration_s)?;
+                    let traj = simulate_pid_from(model, &e, x0, options.pid_duration_s, q)?;
                     Ok(pid_run(label, x0, &traj, band, q))
                 })
                 .collect::<Result<_>>()?;
@@ -574,6 +644,57 @@ pub fn verify(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A PID run's events: per cycle, a dwelling stick at `+a`, a
+    /// breakaway, a dwelling stick at `-a`, a breakaway (peak to peak `2a`).
+    fn cycling(amplitudes_m: &[f64]) -> Vec<Event> {
+        use crate::friction::Direction;
+        let mut out = Vec::new();
+        for (k, &a) in amplitudes_m.iter().enumerate() {
+            let t = 4.0 * k as f64;
+            for (dt, x, from, to) in [
+                (0.0, a, Direction::Positive, Direction::Negative),
+                (2.0, -a, Direction::Negative, Direction::Positive),
+            ] {
+                out.push(Event {
+                    t_s: t + dt,
+                    x_m: x,
+                    kind: EventKind::Stick { from },
+                });
+                out.push(Event {
+                    t_s: t + dt + 1.0,
+                    x_m: x,
+                    kind: EventKind::Breakaway { to, force_n: 0.0 },
+                });
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn a_pid_run_ends_early_only_on_a_cycle_that_has_settled() {
+        let q = 2.5e-4;
+        // Steady but for a quantum's jitter: settled once there are
+        // STEADY_CYCLES cycles (each cycle is a stick at +a and the
+        // next at -a, so the first `a` begins one).
+        let steady: Vec<f64> = (0..12).map(|k| 0.01 + 0.4 * q * (k % 2) as f64).collect();
+        let events = cycling(&steady);
+        // The (k+1)-th cycle's peak to peak is known at its second stick.
+        let cycles_known = |n_cycles: usize| &events[..4 * n_cycles];
+        assert!(!steady_cycle(cycles_known(STEADY_CYCLES - 1), q));
+        assert!(steady_cycle(cycles_known(STEADY_CYCLES), q));
+        // Not on a stick, whose dwell is not known yet.
+        assert!(!steady_cycle(&events[..4 * STEADY_CYCLES - 1], q));
+        // A decay within two quanta over the cycles, but a decay: on.
+        let decaying: Vec<f64> = (0..12).map(|k| 0.01 - 0.15 * q * k as f64).collect();
+        assert!(!steady_cycle(&cycling(&decaying), q));
+        // Wider than two quanta: on.
+        let wide: Vec<f64> = (0..12).map(|k| 0.01 + 1.2 * q * (k % 2) as f64).collect();
+        assert!(!steady_cycle(&cycling(&wide), q));
+        // A growing cycle within two quanta is no decay.
+        let growing: Vec<f64> = (0..12).map(|k| 0.01 + 0.05 * q * k as f64).collect();
+        assert!(steady_cycle(&cycling(&growing), q));
+    }
 
     #[test]
     fn design_exceeds_bounds_and_rounds_to_quanta() {

@@ -788,25 +788,30 @@ impl Trajectory {
     }
     /// Events with a positive dwell: (stick event, breakaway event) pairs.
     pub fn sticks(&self) -> Vec<(Event, Option<Event>)> {
-        let mut out = Vec::new();
-        let mut open: Option<Event> = None;
-        for e in &self.events {
-            match e.kind {
-                EventKind::Stick { .. } => open = Some(*e),
-                EventKind::Breakaway { .. } => {
-                    if let Some(s) = open.take() {
-                        if e.t_s > s.t_s {
-                            out.push((s, Some(*e)));
-                        }
+        sticks_of(&self.events)
+    }
+}
+
+/// [`Trajectory::sticks`] of a run's `events`.
+pub fn sticks_of(events: &[Event]) -> Vec<(Event, Option<Event>)> {
+    let mut out = Vec::new();
+    let mut open: Option<Event> = None;
+    for e in events {
+        match e.kind {
+            EventKind::Stick { .. } => open = Some(*e),
+            EventKind::Breakaway { .. } => {
+                if let Some(s) = open.take() {
+                    if e.t_s > s.t_s {
+                        out.push((s, Some(*e)));
                     }
                 }
             }
         }
-        if let Some(s) = open {
-            out.push((s, None));
-        }
-        out
     }
+    if let Some(s) = open {
+        out.push((s, None));
+    }
+    out
 }
 
 /// Simulates `model` under the experiment's controller from its initial state.
@@ -817,6 +822,16 @@ pub fn simulate(model: &FrictionModel, exp: &Experiment, options: &SimOptions) -
 
 /// Runs an already-positioned simulator for `options.duration_s` more.
 pub fn run(sim: &mut Simulator, options: &SimOptions) -> Trajectory {
+    run_until(sim, options, &mut |_| false)
+}
+
+/// [`run`], ended early where `done`, asked with the events so far after
+/// each period that adds one, says the run has shown what it was for.
+pub fn run_until(
+    sim: &mut Simulator,
+    options: &SimOptions,
+    done: &mut dyn FnMut(&[Event]) -> bool,
+) -> Trajectory {
     let period = sim.period_s();
     let n = (options.duration_s / period).round().max(1.0) as u64;
     let mut traj = Trajectory::default();
@@ -859,12 +874,16 @@ pub fn run(sim: &mut Simulator, options: &SimOptions) -> Trajectory {
                 continue;
             }
         }
+        let before = events.len();
         let s = sim.step(&mut |e| events.push(e));
         if every.is_some_and(|k| i % k == 0) {
             traj.push(&s);
         }
         held = s.stuck;
         i += 1;
+        if events.len() > before && done(&events) {
+            break;
+        }
     }
     traj.events = events;
     traj
@@ -1001,6 +1020,24 @@ mod tests {
         }
         assert!(said > 100, "the bound is tight enough to be used: {said}");
         assert_eq!(held_then_broke, 0, "of {said}");
+    }
+
+    #[test]
+    fn a_run_until_ends_where_it_is_told_and_is_the_whole_run_so_far() {
+        let exp = Experiment::table_4_10();
+        let model = FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0).unwrap();
+        let options = SimOptions::new(120.0, Record::EveryPeriod).unwrap();
+        let whole = run(&mut Simulator::new(&model, &exp), &options);
+        assert!(whole.events.len() > 8, "{} events", whole.events.len());
+        let part = run_until(&mut Simulator::new(&model, &exp), &options, &mut |e| {
+            e.len() >= 6
+        });
+        assert_eq!(part.events.len(), 6);
+        assert_eq!(part.events[..], whole.events[..6]);
+        let n = part.len();
+        assert!(n < whole.len(), "{n} of {}", whole.len());
+        assert_eq!(part.x_m[..], whole.x_m[..n]);
+        assert_eq!(part.u_n[..], whole.u_n[..n]);
     }
 
     #[test]
