@@ -30,7 +30,7 @@ use crate::controller::{Experiment, InitialState, Law};
 use crate::error::{finite, Error, Result};
 use crate::friction::FrictionModel;
 use crate::simulate::{
-    run, run_until, sticks_of, Event, EventKind, Record, SimOptions, Simulator, Trajectory,
+    run_until, sticks_of, Event, EventKind, Record, SimOptions, Simulator, Trajectory,
 };
 
 /// The compensator's settings.
@@ -370,14 +370,27 @@ fn simulate_from(
     x0: f64,
     duration_s: f64,
 ) -> Result<Trajectory> {
+    simulate_from_until(model, exp, x0, duration_s, &mut |_| false)
+}
+
+/// [`simulate_from`], ended early where `done` says so (see
+/// [`run_until`]).
+fn simulate_from_until(
+    model: &FrictionModel,
+    exp: &Experiment,
+    x0: f64,
+    duration_s: f64,
+    done: &mut dyn FnMut(&[Event]) -> bool,
+) -> Result<Trajectory> {
     let e = exp.with_initial_state(Some(InitialState {
         x_m: x0,
         v_mps: 0.0,
     }))?;
     let mut sim = Simulator::new(model, &e);
-    Ok(run(
+    Ok(run_until(
         &mut sim,
         &SimOptions::new(duration_s, Record::EveryPeriod)?,
+        done,
     ))
 }
 
@@ -435,28 +448,6 @@ fn steady_cycle(events: &[Event], q: f64) -> bool {
     let half = STEADY_CYCLES / 2;
     let mean = |c: &[f64]| c.iter().sum::<f64>() / c.len() as f64;
     hi - lo <= 2.0 * q && mean(&last[half..]) >= mean(&last[..half]) - 0.25 * q
-}
-
-/// [`simulate_from`] under PID, ended early where the cycle has settled
-/// ([`steady_cycle`]): a limit cycle shows its amplitude in a few periods
-/// of the `duration_s` that a slow Coulomb decay needs.
-fn simulate_pid_from(
-    model: &FrictionModel,
-    exp: &Experiment,
-    x0: f64,
-    duration_s: f64,
-    q: f64,
-) -> Result<Trajectory> {
-    let e = exp.with_initial_state(Some(InitialState {
-        x_m: x0,
-        v_mps: 0.0,
-    }))?;
-    let mut sim = Simulator::new(model, &e);
-    Ok(run_until(
-        &mut sim,
-        &SimOptions::new(duration_s, Record::EveryPeriod)?,
-        &mut |events| steady_cycle(events, q),
-    ))
 }
 
 /// Describes the PID motion from its dwelling sticks.
@@ -616,7 +607,13 @@ pub fn verify(
             let runs: Vec<PidRun> = models
                 .par_iter()
                 .map(|(label, model)| {
-                    let traj = simulate_pid_from(model, &e, x0, options.pid_duration_s, q)?;
+                    // Ended once the cycle has settled: a limit cycle shows
+                    // its amplitude in a few periods of the time that a slow
+                    // Coulomb decay needs.
+                    let traj =
+                        simulate_from_until(model, &e, x0, options.pid_duration_s, &mut |ev| {
+                            steady_cycle(ev, q)
+                        })?;
                     Ok(pid_run(label, x0, &traj, band, q))
                 })
                 .collect::<Result<_>>()?;

@@ -959,8 +959,13 @@ mod tests {
         assert!(worst < 1e-8, "misfit up to {worst} m");
     }
 
-    #[test]
-    fn a_sampled_cost_takes_every_other_slip_of_its_direction() {
+    /// A stiction rig's limit cycle of `duration_s` logged at 100 Hz with
+    /// both noises (from 30 s on), its truth, and the experiment it was
+    /// taken with, without a known start.
+    fn stiction_cycle(
+        seed: u64,
+        duration_s: f64,
+    ) -> (FrictionModel, Experiment, crate::trace::Trace) {
         use crate::synthetic::{rig_trace, LoggerOptions};
         let truth = FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0).unwrap();
         let rig = Experiment::table_4_10();
@@ -968,11 +973,16 @@ mod tests {
             noise_m: 5e-5,
             controller_noise_m: 7.5e-5,
             skip_s: 30.0,
-            seed: 3,
-            ..LoggerOptions::new(220.0, 100.0)
+            seed,
+            ..LoggerOptions::new(duration_s, 100.0)
         };
         let trace = rig_trace(&truth, &rig, &log).unwrap();
-        let exp = rig.with_initial_state(None).unwrap();
+        (truth, rig.with_initial_state(None).unwrap(), trace)
+    }
+
+    #[test]
+    fn a_sampled_cost_takes_every_other_slip_of_its_direction() {
+        let (truth, exp, trace) = stiction_cycle(3, 220.0);
         let obj = crate::fit::Objective::new(&trace, &exp).unwrap();
         let m = &obj.measured;
         let d = Direction::Positive;
@@ -1030,18 +1040,7 @@ mod tests {
 
     #[test]
     fn shots_fitted_side_by_side_are_those_fitted_one_by_one() {
-        use crate::synthetic::{rig_trace, LoggerOptions};
-        let truth = FrictionModel::stiction(1.744, -1.439, 1.45, -1.2, 4.0, 3.0, 0.0).unwrap();
-        let rig = Experiment::table_4_10();
-        let log = LoggerOptions {
-            noise_m: 5e-5,
-            controller_noise_m: 7.5e-5,
-            skip_s: 30.0,
-            seed: 5,
-            ..LoggerOptions::new(120.0, 100.0)
-        };
-        let trace = rig_trace(&truth, &rig, &log).unwrap();
-        let exp = rig.with_initial_state(None).unwrap();
+        let (_, exp, trace) = stiction_cycle(5, 120.0);
         let obj = crate::fit::Objective::new(&trace, &exp).unwrap();
         let m = &obj.measured;
         assert!(m.shots.len() >= 8, "{} shots", m.shots.len());
