@@ -287,10 +287,13 @@ pub(super) fn search_family(
         // The two halves side by side, each from the same point and on
         // half of what the sweep may spend, so that the threads' timing
         // never decides which of them a cap cuts. A start-up that moves
-        // one way only is shaped by that way's curve alone, so it adds
-        // a constant to the other's cost, and the halves' searches are
-        // those they would be in turn (val_06: every fit the same, its
-        // four searches of a family no longer one after another).
+        // one way only is shaped by that way's curve alone, so it adds a
+        // constant to the other's cost, and the halves' searches are those
+        // they would be in turn but where a trial model's start-up turns
+        // back (val_06: every fit the same, its four searches of a family
+        // no longer one after another; the Coulomb start-up sweep, seeds
+        // 11-28: every verdict the same, the candidates' chi-square within
+        // 6.6 and 12.7 lower in sum).
         let mut before = 0;
         for sweep in 0..sweeps {
             let left = budget.remaining();
