@@ -696,19 +696,17 @@ pub(crate) fn residuals_assuming(
     } else {
         0
     };
-    let mut k = 0;
-    let chosen: Vec<&Shot> = m
-        .shots
-        .iter()
-        .filter(|s| takes(which, s))
-        .filter(|s| {
-            s.direction().is_none() || {
-                k += 1;
-                samples_of(which, k - 1, slips)
+    let (mut chosen, mut k, mut taken) = (Vec::new(), 0, 0);
+    for shot in m.shots.iter().filter(|s| takes(which, s)) {
+        if shot.direction().is_some() {
+            k += 1;
+            if !samples_of(which, k - 1, slips) {
+                continue;
             }
-        })
-        .collect();
-    let taken = chosen.iter().filter(|s| s.direction().is_some()).count();
+            taken += 1;
+        }
+        chosen.push(shot);
+    }
     let fits = fit_shots(m, exp, model, &chosen, assume, stop)?;
     let mut out = Vec::with_capacity(m.x.len().min(1 << 20));
     let mut sums: ReadingSums = [(0.0, 0); 2];
