@@ -582,7 +582,7 @@ fn level_variance(
 }
 
 /// How many [`assumption_shifts`] an interval is checked against.
-pub(super) const ASSUMPTIONS: usize = 4;
+pub(super) const ASSUMPTIONS: usize = 6;
 
 /// Each assumption of the cost that the trace cannot settle, moved alone by
 /// its standard uncertainty (a uniform error over its range, `w / √3` for a
@@ -592,7 +592,12 @@ pub(super) const ASSUMPTIONS: usize = 4;
 /// - the breakaway reading: the logged force is a staircase of quanta,
 ///   sampled at the logger's own phase against the controller's periods,
 ///   so its ramp stands anywhere within half a quantum and half a period's
-///   climb of the output the cost predicts.
+///   climb of the output the cost predicts;
+/// - the start of each slip: the mass stands anywhere within half a
+///   position quantum of the reading it is held at. A limit cycle comes to
+///   rest at much the same place within the quantum slip after slip, so
+///   this is a shift of every slip of a direction at once, which does not
+///   average out over slips.
 fn assumption_shifts(m: &Measured, exp: &Experiment) -> [Assumptions; ASSUMPTIONS] {
     let q = exp.quantization.force_n;
     let climb = |d: Direction| m.readings[ix(d)].as_ref().map_or(0.0, |r| r.climb_n);
@@ -602,6 +607,7 @@ fn assumption_shifts(m: &Measured, exp: &Experiment) -> [Assumptions; ASSUMPTION
         let k = ix(d);
         out[k].sum_shift_n[k] = uniform(0.5 * q);
         out[2 + k].reading_shift_n[k] = uniform(0.5 * (q + climb(d)));
+        out[4 + k].start_shift_m[k] = uniform(0.5 * exp.quantization.position_m);
     }
     out
 }

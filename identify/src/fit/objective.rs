@@ -86,6 +86,11 @@ pub(crate) struct Assumptions {
     /// stands against the output depends on the quantizer and on the
     /// logger's phase against the controller's clock.
     pub reading_shift_n: [f64; 2],
+    /// On where a breakaway starts (m, towards the slip): the mass stands
+    /// anywhere within the quantum of the reading it is held at, and where
+    /// decides when the controller's reading first ticks over and how far
+    /// from the logged start the slip comes to rest.
+    pub start_shift_m: [f64; 2],
     /// The output's exact quantum edge instead of its mean: see
     /// [`breakaway_sum`].
     pub exact_edge: bool,
@@ -96,6 +101,7 @@ impl Assumptions {
     pub(crate) const NONE: Assumptions = Assumptions {
         sum_shift_n: [0.0; 2],
         reading_shift_n: [0.0; 2],
+        start_shift_m: [0.0; 2],
         exact_edge: false,
     };
     /// The rig's physics, for a given model's cost: the same as the
@@ -266,9 +272,13 @@ fn breakaway_sum(
     )
 }
 
-fn shot_x_m(shot: &Shot) -> f64 {
+/// Where the shot's simulation starts (m): a breakaway at its logged
+/// reading, moved by the assumed start shift.
+fn shot_x_m(shot: &Shot, assume: &Assumptions) -> f64 {
     match shot.start {
-        ShotStart::Breakaway { x_m, .. } => x_m,
+        ShotStart::Breakaway { x_m, direction, .. } => {
+            x_m + direction.sign() * assume.start_shift_m[ix(direction)]
+        }
         ShotStart::Known => 0.0,
     }
 }
@@ -291,10 +301,11 @@ pub(crate) fn simulate_shot(
     }
     let mut sim = match shot.start {
         ShotStart::Breakaway {
-            x_m,
             direction,
             entered_from,
+            ..
         } => {
+            let x_m = shot_x_m(shot, assume);
             let (sum, _) = breakaway_sum(model, exp, x_m, direction, assume);
             let mut sim = Simulator::at_rest(model, exp, x_m, sum, entered_from);
             dither(&mut sim, noise);
@@ -321,7 +332,7 @@ pub(crate) fn simulate_shot(
         // The period that breaks the mass free carries the kick the noise
         // in the controller's reading gave it; the periods after it carry
         // the smooth ramp, which was that far short of the level.
-        let applied = breakaway_force_n(model, exp, shot_x_m(shot), direction, assume);
+        let applied = breakaway_force_n(model, exp, shot_x_m(shot, assume), direction, assume);
         sim.step_applying(|_| applied, &mut |_| {});
         x.push(sim.state().x_m);
         v.push(sim.state().v_mps);
@@ -829,6 +840,44 @@ mod tests {
         assert!(p.v[2..].contains(&0.0), "comes to rest");
         let (x, v) = p.at(0.0123);
         assert!(x > -0.005 && v > 0.0);
+    }
+
+    #[test]
+    fn a_start_shift_moves_the_slips_of_its_direction_towards_the_slip() {
+        let exp = Experiment::table_4_10().with_initial_state(None).unwrap();
+        let m = FrictionModel::stiction(1.744, -1.439, 1.2, -1.0, 2.0, 3.0, 0.0).unwrap();
+        let q = exp.quantization.position_m;
+        let shot = breakaway_shot();
+        let run = |assume: &Assumptions| {
+            simulate_shot(
+                &m,
+                &exp,
+                &shot,
+                3.0,
+                0.0,
+                assume,
+                &ControllerNoise::default(),
+                &Stop::NEVER,
+            )
+            .expect("nothing stops it")
+        };
+        let at_reading = run(&Assumptions::NONE);
+        let mut towards = Assumptions::NONE;
+        towards.start_shift_m[ix(Direction::Positive)] = 0.3 * q;
+        let shifted = run(&towards);
+        assert!((shifted.x[0] - (at_reading.x[0] + 0.3 * q)).abs() < 1e-15);
+        // The same reading and the same force, a third of a quantum on: the
+        // reading ticks over sooner, and the slip comes to rest elsewhere.
+        assert!(
+            (shifted.rest_x_m() - at_reading.rest_x_m()).abs() > 1e-3 * q,
+            "{} {}",
+            shifted.rest_x_m(),
+            at_reading.rest_x_m()
+        );
+        let mut other = Assumptions::NONE;
+        other.start_shift_m[ix(Direction::Negative)] = 0.3 * q;
+        let untouched = run(&other);
+        assert_eq!(untouched.x, at_reading.x);
     }
 
     #[test]
