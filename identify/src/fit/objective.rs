@@ -299,6 +299,8 @@ pub(crate) fn simulate_shot(
     if stop.now() {
         return None;
     }
+    // The breakaway period's output, applied once the simulator is set.
+    let mut breakaway = None;
     let mut sim = match shot.start {
         ShotStart::Breakaway {
             direction,
@@ -306,7 +308,8 @@ pub(crate) fn simulate_shot(
             ..
         } => {
             let x_m = shot_x_m(shot, assume);
-            let (sum, _) = breakaway_sum(model, exp, x_m, direction, assume);
+            let (sum, applied) = breakaway_sum(model, exp, x_m, direction, assume);
+            breakaway = Some((direction, applied));
             let mut sim = Simulator::at_rest(model, exp, x_m, sum, entered_from);
             dither(&mut sim, noise);
             // The controller adds one period's integral before its output.
@@ -328,11 +331,10 @@ pub(crate) fn simulate_shot(
     let mut v = Vec::with_capacity(steps + 1);
     x.push(sim.state().x_m);
     v.push(sim.state().v_mps);
-    if let ShotStart::Breakaway { direction, .. } = shot.start {
+    if let Some((direction, applied)) = breakaway {
         // The period that breaks the mass free carries the kick the noise
         // in the controller's reading gave it; the periods after it carry
         // the smooth ramp, which was that far short of the level.
-        let applied = breakaway_force_n(model, exp, shot_x_m(shot, assume), direction, assume);
         sim.step_applying(|_| applied, &mut |_| {});
         x.push(sim.state().x_m);
         v.push(sim.state().v_mps);
@@ -878,6 +880,33 @@ mod tests {
         other.start_shift_m[ix(Direction::Negative)] = 0.3 * q;
         let untouched = run(&other);
         assert_eq!(untouched.x, at_reading.x);
+        // A slip towards -x from +5 mm starts a third of a quantum further
+        // down under the same shift.
+        let down = Shot {
+            start: ShotStart::Breakaway {
+                x_m: 0.005,
+                direction: Direction::Negative,
+                entered_from: Some(Direction::Positive),
+            },
+            mid_x_m: 0.0,
+            rest_x_m: -0.005,
+            ..shot
+        };
+        let from = |assume: &Assumptions| {
+            simulate_shot(
+                &m,
+                &exp,
+                &down,
+                3.0,
+                0.0,
+                assume,
+                &ControllerNoise::default(),
+                &Stop::NEVER,
+            )
+            .expect("nothing stops it")
+            .x[0]
+        };
+        assert!((from(&other) - (from(&Assumptions::NONE) - 0.3 * q)).abs() < 1e-15);
     }
 
     #[test]
