@@ -125,7 +125,7 @@ impl<'a> Objective<'a> {
         let (fits, readings) = pass(m, self.exp, model, &Assumptions::PHYSICS, stop)?;
         for (shot, f) in m.shots.iter().zip(&fits) {
             buf.clear();
-            shot_residuals(m, f, &mut buf);
+            shot_residuals(m, shot, f, &mut buf);
             let chi2 = sum_sq(&buf);
             let (kind, shift) = match shot.start {
                 ShotStart::Known => (ResidualKind::StartUp, None),
@@ -140,7 +140,9 @@ impl<'a> Objective<'a> {
                 t_end_s: m.t[shot.last - 1],
                 count: buf.len(),
                 chi2,
-                rms: (chi2 / buf.len().max(1) as f64).sqrt() * m.sigma_x_m,
+                // In metres, of the misfit itself: the chi-square is of
+                // the whitened residuals.
+                rms: (sum_sq(&f.misfit_m) / f.misfit_m.len().max(1) as f64).sqrt(),
                 rest_error_m: Some(f.path.rest_x_m() - shot.rest_x_m),
                 breakaway_shift_s: shift,
             });

@@ -14,8 +14,8 @@ use crate::friction::{Direction, FrictionModel};
 
 use super::batch::Residuals;
 use super::objective::{
-    clusters, overdispersion, residuals, residuals_assuming, sum_sq, Assumptions, Shots, Stop,
-    MAX_RESIDUAL,
+    clusters, misfit_blocks, overdispersion, residuals, residuals_assuming, sum_sq, Assumptions,
+    Shots, Stop, MAX_RESIDUAL,
 };
 use super::params::{self, Spec};
 use super::search::{nelder_mead, Budget};
@@ -495,7 +495,7 @@ pub(super) fn intervals(
     }
     Some((
         uncertainty::estimates(spec, z, &model, &at),
-        overdispersion(r, &cl),
+        overdispersion(r, &misfit_blocks(m, r.len())),
     ))
 }
 
@@ -635,6 +635,10 @@ mod tests {
                 force_ramp: None,
                 force_noise_n: 0.0,
                 force_noise_robust_n: 0.0,
+                moving_from: 0,
+                rest_from: n,
+                start_var_m2: 0.0,
+                rest_var_m2: 0.0,
             }],
             readings: [None, None],
             noise: ControllerNoise::default(),

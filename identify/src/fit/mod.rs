@@ -234,7 +234,7 @@ pub struct Goodness {
     /// Student's 97.5 % point over the fit's clusters (slips and readings;
     /// 3.84 for many) in units of the misfit's scale (the reduced
     /// chi-square, or the overdispersion where the misfit runs through
-    /// whole slips, at least 1). A model that scores within it of the fit
+    /// the slips, at least 1). A model that scores within it of the fit
     /// is one the trace cannot reject.
     pub interval_delta_chi2: f64,
 }
@@ -253,8 +253,10 @@ pub struct Candidate {
     pub goodness: Goodness,
     pub evaluations: u64,
     pub iterations: u64,
-    /// Mean square of each shot's residual sum per residual: 1 when the
-    /// misfit is the log's noise, more when it runs through whole slips.
+    /// Mean square of each block's residual sum per residual (a shot's
+    /// start plateau, the halves of its motion, its rest; each reading):
+    /// 1 when the misfit is the log's noise, more when it runs through a
+    /// slip.
     pub overdispersion: f64,
     pub stop_reason: StopReason,
 }

@@ -609,14 +609,69 @@ pub(crate) fn fit_shots(
 /// some ten microseconds, a task's hand-over under a microsecond.
 const SHOTS_PER_TASK: usize = 2;
 
-/// Pushes the shot's residuals (in standard errors).
-pub(crate) fn shot_residuals(m: &Measured, f: &ShotFit, out: &mut Vec<f64>) {
+/// Pushes the shot's residuals (in standard errors), whitened against the
+/// two errors that a whole part of the shot shares: the start's (its
+/// plateau's median stands for where the mass was, so the simulated motion
+/// and rest are offset by its error) and the logged rest's own. Counted
+/// sample by sample, such an offset weighs as often as the part has
+/// samples, where it is one draw. The residuals are `W r` with `WᵀW` the
+/// inverse of the samples' covariance (`σ² I` plus each shared offset's
+/// variance over its part): their sum of squares is the generalized least
+/// squares', their number the samples'.
+pub(crate) fn shot_residuals(m: &Measured, shot: &Shot, f: &ShotFit, out: &mut Vec<f64>) {
     let inv = 1.0 / m.sigma_x_m;
-    out.extend(
-        f.misfit_m
-            .iter()
-            .map(|r| (r * inv).clamp(-MAX_RESIDUAL, MAX_RESIDUAL)),
+    let from = out.len();
+    out.extend(f.misfit_m.iter().map(|r| r * inv));
+    let r = &mut out[from..];
+    let var = m.sigma_x_m * m.sigma_x_m;
+    let (_, motion, rest) = shot.parts();
+    whiten(
+        r,
+        motion,
+        shot.start_var_m2 / var,
+        rest,
+        shot.rest_var_m2 / var,
     );
+    for v in r.iter_mut() {
+        *v = v.clamp(-MAX_RESIDUAL, MAX_RESIDUAL);
+    }
+}
+
+/// `r ← W r` for the covariance `I + α g gᵀ + β h hᵀ` (in units of the
+/// samples' variance), `g` the indicator of `r[g0..]` and `h` of `r[h0..]`
+/// (`g0 ≤ h0`): `W = W₂ W₁`, `W₁ = (I + α g gᵀ)^(-1/2) = I - c₁ g gᵀ` and
+/// `W₂ = (I + β u uᵀ)^(-1/2)` with `u = W₁ h`, each a rank-one update.
+fn whiten(r: &mut [f64], g0: usize, alpha: f64, h0: usize, beta: f64) {
+    let n = r.len();
+    let (ng, nh) = ((n - g0) as f64, (n - h0) as f64);
+    let c1 = if alpha > 0.0 && ng > 0.0 {
+        (1.0 - 1.0 / (1.0 + alpha * ng).sqrt()) / ng
+    } else {
+        0.0
+    };
+    if c1 > 0.0 {
+        let s: f64 = r[g0..].iter().sum();
+        for v in &mut r[g0..] {
+            *v -= c1 * s;
+        }
+    }
+    if !(beta > 0.0 && nh > 0.0) {
+        return;
+    }
+    // u = h - c1 nh g: -c1 nh over [g0, h0), 1 - c1 nh over [h0, n).
+    let (u_mid, u_rest) = (-c1 * nh, 1.0 - c1 * nh);
+    let uu = (h0 - g0) as f64 * u_mid * u_mid + nh * u_rest * u_rest;
+    if uu <= 0.0 {
+        return;
+    }
+    let c2 = (1.0 - 1.0 / (1.0 + beta * uu).sqrt()) / uu;
+    let ur = u_mid * r[g0..h0].iter().sum::<f64>() + u_rest * r[h0..].iter().sum::<f64>();
+    for v in &mut r[g0..h0] {
+        *v -= c2 * u_mid * ur;
+    }
+    for v in &mut r[h0..] {
+        *v -= c2 * u_rest * ur;
+    }
 }
 
 /// Per direction: the sum of (logged force at the aligned breakaway minus
@@ -724,7 +779,7 @@ pub(crate) fn residuals_assuming(
     let mut out = Vec::with_capacity(m.x.len().min(1 << 20));
     let mut sums: ReadingSums = [(0.0, 0); 2];
     for (shot, f) in chosen.iter().zip(&fits) {
-        shot_residuals(m, f, &mut out);
+        shot_residuals(m, shot, f, &mut out);
         add_reading(&mut sums, m, exp, model, shot, f.tau_s, assume);
     }
     let share = if slips > 0 {
@@ -761,6 +816,30 @@ pub(crate) fn pass(
 /// in order: one per shot, then one per breakaway reading.
 pub(crate) fn clusters(m: &Measured, r_len: usize) -> Vec<usize> {
     let mut c: Vec<usize> = m.shots.iter().map(|s| s.last - s.first).collect();
+    let shots: usize = c.iter().sum();
+    c.extend(std::iter::repeat_n(1, r_len.saturating_sub(shots)));
+    c
+}
+
+/// The blocks the misfit's scale is read over ([`overdispersion`]), in
+/// residual counts: each shot's start plateau, each half of its motion and
+/// its rest, then the readings one by one. Not whole shots: the whitened
+/// residuals ([`shot_residuals`]) of a slip sum to what its start's quantum
+/// leaves, so a whole shot's sum no longer shows a misfit that runs
+/// through the slip, and a misfit of its shape (behind the log early on,
+/// ahead of it later, as the stiction cycle's slips under the controller's
+/// noise are) cancels in it but not over each half.
+pub(crate) fn misfit_blocks(m: &Measured, r_len: usize) -> Vec<usize> {
+    let mut c = Vec::new();
+    for s in &m.shots {
+        let (n, motion, rest) = s.parts();
+        let mid = motion + (rest - motion) / 2;
+        for part in [motion, mid - motion, rest - mid, n - rest] {
+            if part > 0 {
+                c.push(part);
+            }
+        }
+    }
     let shots: usize = c.iter().sum();
     c.extend(std::iter::repeat_n(1, r_len.saturating_sub(shots)));
     c
@@ -817,6 +896,10 @@ mod tests {
             force_ramp: None,
             force_noise_n: 0.0,
             force_noise_robust_n: 0.0,
+            moving_from: 1,
+            rest_from: 2,
+            start_var_m2: 0.0,
+            rest_var_m2: 0.0,
         }
     }
 
@@ -1126,7 +1209,7 @@ mod tests {
         let mut sums: ReadingSums = [(0.0, 0); 2];
         for shot in &m.shots {
             let f = fit_shot(m, &exp, &model, shot, none, &Stop::NEVER).unwrap();
-            shot_residuals(m, &f, &mut serial);
+            shot_residuals(m, shot, &f, &mut serial);
             add_reading(&mut sums, m, &exp, &model, shot, f.tau_s, none);
         }
         for d in [Direction::Positive, Direction::Negative] {
@@ -1136,5 +1219,60 @@ mod tests {
             let side_by_side = residuals(m, &exp, &model, Shots::All, &Stop::NEVER).unwrap();
             assert_eq!(side_by_side, serial, "to the bit, whatever the threads do");
         }
+    }
+
+    /// `rᵀ C⁻¹ r` by a dense solve, `C = I + α g gᵀ + β h hᵀ`.
+    fn dense_gls(r: &[f64], g0: usize, alpha: f64, h0: usize, beta: f64) -> f64 {
+        let n = r.len();
+        let c = nalgebra::DMatrix::from_fn(n, n, |i, j| {
+            let id = if i == j { 1.0 } else { 0.0 };
+            let g = if i >= g0 && j >= g0 { alpha } else { 0.0 };
+            let h = if i >= h0 && j >= h0 { beta } else { 0.0 };
+            id + g + h
+        });
+        let r = nalgebra::DVector::from_column_slice(r);
+        let x = c.clone().lu().solve(&r).unwrap();
+        r.dot(&x)
+    }
+
+    #[test]
+    fn whitened_residuals_sum_to_the_generalized_least_squares() {
+        let r0: Vec<f64> = (0..14)
+            .map(|i| ((i * 7 % 11) as f64 - 5.0) * 0.3 + 0.8)
+            .collect();
+        for (g0, alpha, h0, beta) in [
+            (3, 0.7, 9, 1.3),
+            (0, 2.0, 14, 0.5),
+            (4, 0.0, 10, 1.0),
+            (5, 1.0, 5, 1.0),
+            (14, 1.0, 14, 1.0),
+        ] {
+            let mut r = r0.clone();
+            whiten(&mut r, g0, alpha, h0, beta);
+            let got: f64 = r.iter().map(|v| v * v).sum();
+            let want = dense_gls(&r0, g0, alpha, h0, beta);
+            assert!(
+                (got - want).abs() < 1e-10 * want,
+                "{g0} {alpha} {h0} {beta}: {got} vs {want}"
+            );
+        }
+    }
+
+    #[test]
+    fn an_offset_shared_by_a_rest_weighs_as_one_draw_not_one_per_sample() {
+        // 30 samples at rest, each one standard error off in the same way:
+        // sample by sample 30, as one offset of variance 1 (and each
+        // sample's own 1/30) about 1/(1 + 1/30).
+        let mut r = vec![1.0; 30];
+        whiten(&mut r, 0, 0.0, 0, 1.0);
+        let chi2: f64 = r.iter().map(|v| v * v).sum();
+        assert!((chi2 - 1.0 / (1.0 + 1.0 / 30.0)).abs() < 1e-12, "{chi2}");
+        // Scatter about the offset still counts sample by sample.
+        let mut r: Vec<f64> = (0..30)
+            .map(|i| if i % 2 == 0 { 2.0 } else { 0.0 })
+            .collect();
+        whiten(&mut r, 0, 0.0, 0, 1.0);
+        let chi2: f64 = r.iter().map(|v| v * v).sum();
+        assert!(chi2 > 30.0, "{chi2}");
     }
 }

@@ -55,6 +55,18 @@ pub(crate) struct Shot {
     /// motion of the slip, which the logger's own noise hides from the
     /// stick's end, and a few such samples dominate a root mean square.
     pub force_noise_robust_n: f64,
+    /// The first sample after the start's plateau (index into the trace):
+    /// from it on, the whole window carries the start's error, the offset
+    /// of the plateau's median from where the mass stood.
+    pub moving_from: usize,
+    /// The first sample of the rest the slip ends in (index into the trace):
+    /// those samples share the error of the rest's logged position.
+    pub rest_from: usize,
+    /// The variance of the start's error (m²; 0 for a known start,
+    /// [`start_variance_m2`]) and of the logged rest's mean
+    /// ([`rest_variance_m2`]).
+    pub start_var_m2: f64,
+    pub rest_var_m2: f64,
 }
 
 impl Shot {
@@ -65,6 +77,15 @@ impl Shot {
 }
 
 impl Shot {
+    /// The window's length, and where in it the motion and the rest begin
+    /// (offsets from `first`, in order).
+    pub(crate) fn parts(&self) -> (usize, usize, usize) {
+        let n = self.last - self.first;
+        let motion = self.moving_from.saturating_sub(self.first).min(n);
+        let rest = self.rest_from.saturating_sub(self.first).clamp(motion, n);
+        (n, motion, rest)
+    }
+
     pub(crate) fn direction(&self) -> Option<Direction> {
         match self.start {
             ShotStart::Breakaway { direction, .. } => Some(direction),
@@ -217,6 +238,40 @@ pub(crate) fn settle_s(exp: &Experiment) -> f64 {
     }
 }
 
+/// The variance (m²) of a slip's start against where the mass stood: the
+/// start is its plateau's median (`n` samples), which a noise below a
+/// quantum leaves anywhere within the quantum, and the median's own
+/// scatter under the logger's noise.
+fn start_variance_m2(q: f64, noise_m: f64, n: usize) -> f64 {
+    q * q / 12.0 + std::f64::consts::FRAC_PI_2 * noise_m * noise_m / n.max(1) as f64
+}
+
+/// The variance (m²) of a logged rest's mean against where the mass stood,
+/// over where within its quantum it stands: the logger's noise smooths the
+/// quantizer's staircase only in part, each harmonic of its sawtooth damped
+/// by `exp(-2π² k² σ²/q²)`; without noise it is the uniform error's `q²/12`.
+fn rest_variance_m2(q: f64, noise_m: f64) -> f64 {
+    if q <= 0.0 {
+        return 0.0;
+    }
+    let r = noise_m / q;
+    // Σ 6/(π²k²) d_k² over the harmonics the noise leaves (all of them,
+    // summing to 1, without noise).
+    if r < 1e-3 {
+        return q * q / 12.0;
+    }
+    let mut left = 0.0;
+    for k in 1..=1000 {
+        let k = f64::from(k);
+        let d2 = (-4.0 * std::f64::consts::PI.powi(2) * k * k * r * r).exp();
+        if d2 < 1e-12 {
+            break;
+        }
+        left += 6.0 / (std::f64::consts::PI * k).powi(2) * d2;
+    }
+    q * q / 12.0 * left
+}
+
 pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Measured {
     let (t, x) = (trace.t_s(), trace.x_m());
     let n = t.len();
@@ -227,6 +282,7 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
     let window_end = |rest: &Stick| (rest.start_index + tail).min(rest.end_index + 1).min(n);
     let min_jump = SHOT_MIN_JUMP_TOLS * a.rest_tolerance_m;
     let settle = settle_s(exp);
+    let rest_var_m2 = rest_variance_m2(q, a.noise_m);
     let mut shots = Vec::new();
     let sticks = &a.sticks;
 
@@ -249,6 +305,10 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
                 force_ramp: None,
                 force_noise_n: 0.0,
                 force_noise_robust_n: 0.0,
+                moving_from: 0,
+                rest_from: s.start_index,
+                start_var_m2: 0.0,
+                rest_var_m2,
             });
             from_stick = k;
         }
@@ -269,6 +329,7 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
                 if let Some(last) = shots.last_mut() {
                     last.last = window_end(next);
                     last.rest_x_m = next.x_m;
+                    last.rest_from = next.start_index;
                     ended_at = Some(here + 1);
                 }
             }
@@ -323,6 +384,10 @@ pub(crate) fn measure(trace: &Trace, exp: &Experiment, a: &TraceAnalysis) -> Mea
             force_ramp: fr.map(|r| r.0),
             force_noise_n: fr.map_or(0.0, |r| r.1),
             force_noise_robust_n: fr.map_or(0.0, |r| r.2),
+            moving_from: s.end_index + 1,
+            rest_from: next.start_index,
+            start_var_m2: start_variance_m2(q, a.noise_m, s.end_index + 1 - s.start_index),
+            rest_var_m2,
         });
     }
 
@@ -495,6 +560,22 @@ mod tests {
     use crate::friction::FrictionModel;
     use crate::synthetic::{rig_trace, LoggerOptions};
     use crate::trace::{analyze, AnalysisOptions};
+
+    #[test]
+    fn a_rest_logged_without_noise_is_a_quantum_s_uniform_error_and_noise_smooths_it() {
+        let q = 2.5e-4;
+        let uniform = q * q / 12.0;
+        assert!((rest_variance_m2(q, 0.0) - uniform).abs() < 0.01 * uniform);
+        // 0.2 quantum of noise leaves the first harmonic damped to 0.45:
+        // an eighth of the variance.
+        let at_02 = rest_variance_m2(q, 0.2 * q) / uniform;
+        assert!((at_02 - 0.125).abs() < 0.005, "{at_02}");
+        assert!(rest_variance_m2(q, 0.5 * q) < 1e-3 * uniform);
+        // A start's median keeps the quantum's error, and its own scatter
+        // falls with the plateau's length.
+        assert_eq!(start_variance_m2(q, 0.0, 50), uniform);
+        assert!(start_variance_m2(q, 1e-4, 10) > start_variance_m2(q, 1e-4, 100));
+    }
 
     #[test]
     fn kicks_bring_a_breakaway_forward_by_about_their_spread() {
