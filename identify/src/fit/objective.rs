@@ -1275,4 +1275,40 @@ mod tests {
         let chi2: f64 = r.iter().map(|v| v * v).sum();
         assert!(chi2 > 30.0, "{chi2}");
     }
+
+    #[test]
+    fn a_slip_offset_by_its_start_s_error_costs_one_draw_not_one_per_sample() {
+        // 40 samples: 10 on the start's plateau, 20 in motion, 10 at rest;
+        // the motion and the rest one standard error off, as a start one
+        // standard error from the plateau's median puts them.
+        let sigma = 1e-4;
+        let shot = Shot {
+            last: 40,
+            moving_from: 10,
+            rest_from: 30,
+            start_var_m2: sigma * sigma,
+            ..breakaway_shot()
+        };
+        let m = Measured {
+            t: (0..40).map(|i| 0.01 * i as f64).collect(),
+            x: vec![0.0; 40],
+            sigma_x_m: sigma,
+            shots: vec![shot],
+            readings: [None, None],
+            noise: ControllerNoise::default(),
+        };
+        let f = ShotFit {
+            tau_s: 0.0,
+            path: Path::new(0.005, vec![0.0; 2], vec![0.0; 2]),
+            misfit_m: (0..40).map(|i| if i < 10 { 0.0 } else { sigma }).collect(),
+        };
+        let mut r = Vec::new();
+        shot_residuals(&m, &shot, &f, &mut r);
+        assert_eq!(r.len(), 40);
+        // 30 samples' shared offset of variance 1: 30 / (1 + 30).
+        let chi2 = sum_sq(&r);
+        assert!((chi2 - 30.0 / 31.0).abs() < 1e-9, "{chi2}");
+        // The plateau before the motion does not share it.
+        assert!(r[..10].iter().all(|&v| v == 0.0));
+    }
 }
