@@ -660,10 +660,8 @@ fn whiten(r: &mut [f64], g0: usize, alpha: f64, h0: usize, beta: f64) {
     }
     // u = h - c1 nh g: -c1 nh over [g0, h0), 1 - c1 nh over [h0, n).
     let (u_mid, u_rest) = (-c1 * nh, 1.0 - c1 * nh);
+    // Positive: u_rest = 1 - c1 nh ≥ 1 - c1 ng = 1/√(1 + α ng).
     let uu = (h0 - g0) as f64 * u_mid * u_mid + nh * u_rest * u_rest;
-    if uu <= 0.0 {
-        return;
-    }
     let c2 = (1.0 - 1.0 / (1.0 + beta * uu).sqrt()) / uu;
     let ur = u_mid * r[g0..h0].iter().sum::<f64>() + u_rest * r[h0..].iter().sum::<f64>();
     for v in &mut r[g0..h0] {
@@ -933,11 +931,11 @@ mod tests {
         let m = FrictionModel::stiction(1.744, -1.439, 1.2, -1.0, 2.0, 3.0, 0.0).unwrap();
         let q = exp.quantization.position_m;
         let shot = breakaway_shot();
-        let run = |assume: &Assumptions| {
+        let from = |shot: &Shot, assume: &Assumptions| {
             simulate_shot(
                 &m,
                 &exp,
-                &shot,
+                shot,
                 3.0,
                 0.0,
                 assume,
@@ -946,6 +944,7 @@ mod tests {
             )
             .expect("nothing stops it")
         };
+        let run = |assume: &Assumptions| from(&shot, assume);
         let at_reading = run(&Assumptions::NONE);
         let mut towards = Assumptions::NONE;
         towards.start_shift_m[ix(Direction::Positive)] = 0.3 * q;
@@ -975,21 +974,8 @@ mod tests {
             rest_x_m: -0.005,
             ..shot
         };
-        let from = |assume: &Assumptions| {
-            simulate_shot(
-                &m,
-                &exp,
-                &down,
-                3.0,
-                0.0,
-                assume,
-                &ControllerNoise::default(),
-                &Stop::NEVER,
-            )
-            .expect("nothing stops it")
-            .x[0]
-        };
-        assert!((from(&other) - (from(&Assumptions::NONE) - 0.3 * q)).abs() < 1e-15);
+        let start = |assume: &Assumptions| from(&down, assume).x[0];
+        assert!((start(&other) - (start(&Assumptions::NONE) - 0.3 * q)).abs() < 1e-15);
     }
 
     #[test]
@@ -1267,13 +1253,15 @@ mod tests {
         whiten(&mut r, 0, 0.0, 0, 1.0);
         let chi2: f64 = r.iter().map(|v| v * v).sum();
         assert!((chi2 - 1.0 / (1.0 + 1.0 / 30.0)).abs() < 1e-12, "{chi2}");
-        // Scatter about the offset still counts sample by sample.
+        // Scatter about the offset still counts sample by sample:
+        // alternating 2 and 0 is a mean of 1, counted once, and ±1 about
+        // it thirty times.
         let mut r: Vec<f64> = (0..30)
             .map(|i| if i % 2 == 0 { 2.0 } else { 0.0 })
             .collect();
         whiten(&mut r, 0, 0.0, 0, 1.0);
         let chi2: f64 = r.iter().map(|v| v * v).sum();
-        assert!(chi2 > 30.0, "{chi2}");
+        assert!((chi2 - (30.0 + 30.0 / 31.0)).abs() < 1e-12, "{chi2}");
     }
 
     #[test]
