@@ -15,7 +15,7 @@ use crate::friction::{Direction, FrictionModel};
 use super::batch::Residuals;
 use super::objective::{
     clusters, misfit_blocks, overdispersion, residuals, residuals_assuming, sum_sq, Assumptions,
-    Shots, Stop, MAX_RESIDUAL,
+    Shots, Stop, MAX_RESIDUAL, MIN_SAMPLED,
 };
 use super::params::{self, Spec};
 use super::search::{nelder_mead, Budget};
@@ -172,6 +172,19 @@ pub(super) fn search_family(
             residuals(m, exp, &model, Shots::Breaking(d), &searching)
         };
         let res_d = Residuals::new(&spend_d, &eval_d);
+        // The race ranks the starts' valleys, which every other slip shows
+        // as well as all of them do, at half the simulation (the grid's
+        // scan ranks its points so too); the finalists go on over all of
+        // the direction's slips. Where there are too few slips to halve,
+        // the race's cost is the whole one and its descents go on as they
+        // stand.
+        let sampled = m.shots.iter().filter(|s| s.direction() == Some(d)).count() >= MIN_SAMPLED;
+        let eval_s = |zd: &[f64]| -> Option<Vec<f64>> {
+            let model = spec.model(&embed(zd)).ok()?;
+            residuals(m, exp, &model, Shots::Sampled(d), &searching)
+        };
+        let res_s = Residuals::new(&spend_d, &eval_s);
+        let res_race = if sampled { &res_s } else { &res_d };
         // An invalid point costs the worst; a stopped one has no cost.
         let cost_d = |zd: &[f64]| -> Option<f64> {
             match spec.model(&embed(zd)) {
@@ -193,24 +206,44 @@ pub(super) fn search_family(
                 break;
             }
             let zd0: Vec<f64> = idx.iter().map(|&i| z0[i]).collect();
-            let mut run = marquardt::Descent::start(&res_d, &zd0);
+            let mut run = marquardt::Descent::start(res_race, &zd0);
             run.differences = marquardt::Differences::Forward;
-            run.run(&res_d, RACE_ITERATIONS);
+            run.run(res_race, RACE_ITERATIONS);
             runs.push(run);
         }
         runs.sort_by(|a, b| a.cost.total_cmp(&b.cost));
-        for run in runs.iter_mut().take(RACE_FINALISTS) {
+        let mut evals: u64 = runs.iter().map(|r| r.evaluations).sum();
+        let mut finalists = Vec::with_capacity(RACE_FINALISTS);
+        for raced in runs.iter().take(RACE_FINALISTS) {
             if budget.exhausted() {
                 break;
             }
+            let mut run = if sampled {
+                evals += 1;
+                let mut run = marquardt::Descent::start(&res_d, &raced.z);
+                run.differences = marquardt::Differences::Forward;
+                run
+            } else {
+                raced.clone()
+            };
+            let before = run.evaluations;
             run.run(&res_d, START_ITERATIONS - RACE_ITERATIONS);
+            evals += run.evaluations - before;
+            finalists.push(run);
         }
-        let mut evals: u64 = runs.iter().map(|r| r.evaluations).sum();
+        // Cut short by the budget, the race's best stands; a cost over
+        // half the slips is none that a whole one could be weighed against.
+        let halved = sampled && finalists.is_empty();
+        let runs = if finalists.is_empty() {
+            runs
+        } else {
+            finalists
+        };
         let (zd, c) = runs
             .into_iter()
             .filter(|r| r.cost.is_finite())
             .min_by(|a, b| a.cost.total_cmp(&b.cost))
-            .map(|r| (r.z, r.cost))?;
+            .map(|r| (r.z, if halved { f64::INFINITY } else { r.cost }))?;
         let steps: Vec<f64> = idx
             .iter()
             .map(|&i| {

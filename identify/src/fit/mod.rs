@@ -16,7 +16,8 @@
 //! 2. [`params::Spec`]: each family's parameters and their transforms;
 //! 3. [`start::starts`]: a grid over each family's curve, per direction;
 //! 4. [`marquardt`]: Levenberg-Marquardt takes the best starts down their
-//!    valleys (raced: eight iterations each, the best two on; the general
+//!    valleys (raced: eight iterations each on every other slip, the best
+//!    two on over all of them; the general
 //!    family's starts are the stiction and exponential fits, which it
 //!    nests, and its grid's best), and
 //!    [`search::nelder_mead`], argmin's Nelder-Mead, searches around the
