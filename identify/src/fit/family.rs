@@ -7,6 +7,7 @@
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 
+use nalgebra::DMatrix;
 use rayon::prelude::*;
 
 use crate::controller::Experiment;
@@ -415,7 +416,7 @@ pub(super) fn report_family(
     spec: &Spec,
     budget: &Budget,
     found: FamilySearch,
-) -> Option<(Candidate, Vec<f64>)> {
+) -> Option<(Candidate, Linearized)> {
     let (m, exp) = (&obj.measured, obj.exp);
     let reporting = budget.report_stop();
     let k = spec.len();
@@ -438,7 +439,8 @@ pub(super) fn report_family(
         &Assumptions::PHYSICS,
         &reporting,
     )?);
-    let (parameters, c_hat) = intervals(obj, spec, &z, &r, budget, None)?;
+    let at = linearize(obj, spec, z, r, budget);
+    let (parameters, c_hat) = intervals(obj, spec, &at, budget, None)?;
     let goodness = obj.goodness(&model, k, &reporting)?;
     Some((
         Candidate {
@@ -457,24 +459,82 @@ pub(super) fn report_family(
                 StopReason::MaxEvaluations
             }),
         },
-        z,
+        at,
     ))
 }
 
-/// The intervals of `spec`'s parameters at `z` (residuals `r`), out of the
-/// reserve, and the overdispersion of the residuals there. `walk`: the
+/// A family's best point with what its intervals are worked out from
+/// there: the residuals, their Jacobian, the systematic variance of each
+/// parameter. The chosen family's valley walk starts from the same, so it
+/// is taken once.
+pub(super) struct Linearized {
+    pub z: Vec<f64>,
+    pub r: Vec<f64>,
+    j: Option<DMatrix<f64>>,
+    systematic: Option<Vec<f64>>,
+}
+
+/// The Jacobian of the residuals `r` at `z` and the parameters' systematic
+/// variance there, out of the reserve.
+fn linearize(
+    obj: &Objective,
+    spec: &Spec,
+    z: Vec<f64>,
+    r: Vec<f64>,
+    budget: &Budget,
+) -> Linearized {
+    let (m, exp) = (&obj.measured, obj.exp);
+    let model = spec
+        .model(&z)
+        .expect("the transforms keep parameters valid");
+    let stop = budget.report_stop();
+    let raw_res = |z: &[f64]| -> Option<Vec<f64>> {
+        let model = spec.model(z).ok()?;
+        residuals(m, exp, &model, Shots::All, &stop)
+    };
+    budget.report(2 * spec.len() as u64 + ASSUMPTIONS as u64 + level_shifts(spec) as u64);
+    let j = uncertainty::jacobian(&Residuals::free(&raw_res), &z, r.len());
+    let systematic = j.as_ref().and_then(|j| {
+        let shifted: Vec<Option<Vec<f64>>> = assumption_shifts(m, exp)
+            .par_iter()
+            .map(|a| residuals_assuming(m, exp, &model, Shots::All, a, &stop))
+            .collect();
+        let mut var = uncertainty::systematic_variance(j, &r, &shifted)?;
+        for (v, l) in var
+            .iter_mut()
+            .zip(level_variance(obj, spec, &z, j, &r, &stop))
+        {
+            *v += l;
+        }
+        Some(var)
+    });
+    Linearized {
+        z,
+        r,
+        j,
+        systematic,
+    }
+}
+
+/// The intervals of `spec`'s parameters at the point `at` was linearized
+/// at, and the overdispersion of its residuals. `walk`: the
 /// interval threshold of the cost (`Δχ²`) out to which each parameter's
 /// valley is walked (see [`uncertainty::walk_valley`]); linear intervals
 /// only without it. `None` when the caller cancelled it.
 pub(super) fn intervals(
     obj: &Objective,
     spec: &Spec,
-    z: &[f64],
-    r: &[f64],
+    at: &Linearized,
     budget: &Budget,
     walk: Option<f64>,
 ) -> Option<(Vec<ParamEstimate>, f64)> {
     let (m, exp) = (&obj.measured, obj.exp);
+    let Linearized {
+        z,
+        r,
+        j,
+        systematic,
+    } = at;
     let k = spec.len();
     let model = spec.model(z).expect("the transforms keep parameters valid");
     let stop = budget.report_stop();
@@ -485,23 +545,7 @@ pub(super) fn intervals(
     let c = sum_sq(r);
     let dof = r.len().saturating_sub(k).max(1);
     let s2 = (c / dof as f64).max(1.0);
-    budget.report(2 * k as u64 + ASSUMPTIONS as u64 + level_shifts(spec) as u64);
-    let j = uncertainty::jacobian(&Residuals::free(&raw_res), z, r.len());
     let cl = clusters(m, r.len());
-    let systematic = j.as_ref().and_then(|j| {
-        let shifted: Vec<Option<Vec<f64>>> = assumption_shifts(m, exp)
-            .par_iter()
-            .map(|a| residuals_assuming(m, exp, &model, Shots::All, a, &stop))
-            .collect();
-        let mut var = uncertainty::systematic_variance(j, r, &shifted)?;
-        for (v, l) in var
-            .iter_mut()
-            .zip(level_variance(obj, spec, z, j, r, &stop))
-        {
-            *v += l;
-        }
-        Some(var)
-    });
     let walked = match (walk, j.as_ref()) {
         (Some(threshold), Some(j)) => {
             let spent = AtomicU64::new(0);
@@ -515,7 +559,7 @@ pub(super) fn intervals(
         }
         _ => None,
     };
-    let at = uncertainty::AtBest {
+    let best = uncertainty::AtBest {
         j: j.as_ref(),
         s2,
         r,
@@ -527,7 +571,7 @@ pub(super) fn intervals(
         return None;
     }
     Some((
-        uncertainty::estimates(spec, z, &model, &at),
+        uncertainty::estimates(spec, z, &model, &best),
         overdispersion(r, &misfit_blocks(m, r.len())),
     ))
 }

@@ -53,10 +53,10 @@ use crate::trace::{Trace, TraceAnalysis};
 
 pub use evaluation::{evaluate, Evaluation, Objective, ResidualGroup, ResidualKind};
 use family::{
-    intervals, level_shifts, report_family, search_family, walk_reserve, FamilySearch, ASSUMPTIONS,
-    INTERVAL_DELTA_CHI2, WALK_ROOM,
+    intervals, level_shifts, report_family, search_family, walk_reserve, FamilySearch, Linearized,
+    ASSUMPTIONS, INTERVAL_DELTA_CHI2, WALK_ROOM,
 };
-use objective::{residuals, Shots};
+
 use params::Spec;
 use search::Budget;
 use shots::ix;
@@ -425,16 +425,11 @@ pub fn fit(
         .collect();
     let reserve = report_reserve(&specs);
     // The chosen family's valley walk, where the budget has room for it
-    // beside a search worth the name; linear intervals otherwise.
+    // beside a search worth the name; linear intervals otherwise. It
+    // starts from what the family's report worked out at its best point.
     let walk_cost = specs
         .iter()
-        .map(|s| {
-            walk_reserve(s.len())
-                + 2 * s.len() as u64
-                + 1
-                + ASSUMPTIONS as u64
-                + level_shifts(s) as u64
-        })
+        .map(|s| walk_reserve(s.len()))
         .max()
         .unwrap_or(0);
     let walk = options.max_evaluations >= WALK_ROOM * (reserve + walk_cost);
@@ -471,7 +466,7 @@ pub fn fit(
     let weight: u64 = specs.iter().map(|s| s.len() as u64).sum::<u64>().max(1);
     // Per family, its candidate beside its spec, and its best point, and
     // whether its cap cut its search.
-    type BestPoint = (Family, Vec<f64>);
+    type BestPoint = (Family, Linearized);
     type Searched = ((Candidate, Spec, bool), BestPoint);
     // The longest searches (the most parameters) first: the shortest then
     // fill in at the end, where one alone would leave a core idle (val_01:
@@ -643,24 +638,22 @@ pub fn fit(
         notes.push("intervals from the Jacobian alone: the time budget ran out before they could be walked out along their valleys".into());
     }
     let walk = walk && !late;
-    if let Some((_, z)) = best_points.iter().find(|(f, _)| walk && *f == best.family) {
-        budget.report(1);
-        if let Some(r) = spec
-            .model(z)
-            .ok()
-            .and_then(|model| residuals(m, exp, &model, Shots::All, &budget.report_stop()))
-        {
-            // The same critical value as the linear intervals': few
-            // slips leave the criterion's scale itself uncertain.
-            let crit = uncertainty::critical_value(objective::clusters(m, r.len()).len());
-            let threshold = INTERVAL_DELTA_CHI2.max(crit * crit) * s2;
-            best.goodness.interval_delta_chi2 = threshold;
-            fitted[0].0.goodness.interval_delta_chi2 = threshold;
-            let (parameters, _) =
-                intervals(&obj, &spec, z, &r, &budget, Some(threshold)).ok_or(Error::Cancelled)?;
-            best.parameters = parameters;
-            fitted[0].0.parameters = best.parameters.clone();
-        }
+    // A report whose search ran out before one whole evaluation has no
+    // residuals to walk from.
+    if let Some((_, at)) = best_points
+        .iter()
+        .find(|(f, at)| walk && *f == best.family && !at.r.is_empty())
+    {
+        // The same critical value as the linear intervals': few slips
+        // leave the criterion's scale itself uncertain.
+        let crit = uncertainty::critical_value(objective::clusters(m, at.r.len()).len());
+        let threshold = INTERVAL_DELTA_CHI2.max(crit * crit) * s2;
+        best.goodness.interval_delta_chi2 = threshold;
+        fitted[0].0.goodness.interval_delta_chi2 = threshold;
+        let (parameters, _) =
+            intervals(&obj, &spec, at, &budget, Some(threshold)).ok_or(Error::Cancelled)?;
+        best.parameters = parameters;
+        fitted[0].0.parameters = best.parameters.clone();
     }
     if obj.analysis.motion == crate::trace::Motion::LimitCycle && best.family == Family::Coulomb {
         notes.push("the trace cycles, which Coulomb friction cannot sustain (§4.3): treat this fit with suspicion".into());
