@@ -176,10 +176,11 @@ pub(super) fn search_family(
         // The race ranks the starts' valleys, which every other slip shows
         // as well as all of them do, at half the simulation (the grid's
         // scan ranks its points so too); the finalists go on over all of
-        // the direction's slips. Where there are too few slips to halve,
-        // the race's cost is the whole one and its descents go on as they
-        // stand.
-        let sampled = m.shots.iter().filter(|s| s.direction() == Some(d)).count() >= MIN_SAMPLED;
+        // the direction's slips. Where every start goes on there is
+        // nothing to rank, and where there are too few slips to halve the
+        // race's cost is the whole one: its descents go on as they stand.
+        let sampled = from.len() > RACE_FINALISTS
+            && m.shots.iter().filter(|s| s.direction() == Some(d)).count() >= MIN_SAMPLED;
         let eval_s = |zd: &[f64]| -> Option<Vec<f64>> {
             let model = spec.model(&embed(zd)).ok()?;
             residuals(m, exp, &model, Shots::Sampled(d), &searching)
