@@ -168,10 +168,13 @@ pub(super) fn search_family(
             z
         };
         let spend_d = || budget.spend();
-        let eval_d = |zd: &[f64]| -> Option<Vec<f64>> {
-            let model = spec.model(&embed(zd)).ok()?;
-            residuals(m, exp, &model, Shots::Breaking(d), &searching)
+        let eval_on = |which: Shots| {
+            move |zd: &[f64]| -> Option<Vec<f64>> {
+                let model = spec.model(&embed(zd)).ok()?;
+                residuals(m, exp, &model, which, &searching)
+            }
         };
+        let eval_d = eval_on(Shots::Breaking(d));
         let res_d = Residuals::new(&spend_d, &eval_d);
         // The race ranks the starts' valleys, which every other slip shows
         // as well as all of them do, at half the simulation (the grid's
@@ -181,10 +184,7 @@ pub(super) fn search_family(
         // race's cost is the whole one: its descents go on as they stand.
         let sampled = from.len() > RACE_FINALISTS
             && m.shots.iter().filter(|s| s.direction() == Some(d)).count() >= MIN_SAMPLED;
-        let eval_s = |zd: &[f64]| -> Option<Vec<f64>> {
-            let model = spec.model(&embed(zd)).ok()?;
-            residuals(m, exp, &model, Shots::Sampled(d), &searching)
-        };
+        let eval_s = eval_on(Shots::Sampled(d));
         let res_s = Residuals::new(&spend_d, &eval_s);
         let res_race = if sampled { &res_s } else { &res_d };
         // An invalid point costs the worst; a stopped one has no cost.
