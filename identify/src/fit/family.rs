@@ -208,8 +208,7 @@ pub(super) fn search_family(
                 break;
             }
             let zd0: Vec<f64> = idx.iter().map(|&i| z0[i]).collect();
-            let mut run = marquardt::Descent::start(res_race, &zd0);
-            run.differences = marquardt::Differences::Forward;
+            let mut run = forward_descent(res_race, &zd0);
             run.run(res_race, RACE_ITERATIONS);
             runs.push(run);
         }
@@ -222,9 +221,7 @@ pub(super) fn search_family(
             }
             let mut run = if sampled {
                 evals += 1;
-                let mut run = marquardt::Descent::start(&res_d, &raced.z);
-                run.differences = marquardt::Differences::Forward;
-                run
+                forward_descent(&res_d, &raced.z)
             } else {
                 raced.clone()
             };
@@ -392,6 +389,14 @@ pub(super) fn search_family(
         iterations,
         converged,
     })
+}
+
+/// A start's descent: its Jacobians by forward differences, half the
+/// evaluations of central ones and enough to find the way down a valley.
+fn forward_descent(res: &Residuals, z0: &[f64]) -> marquardt::Descent {
+    let mut run = marquardt::Descent::start(res, z0);
+    run.differences = marquardt::Differences::Forward;
+    run
 }
 
 /// Whether the log of `shot` moves both ways: rises and falls, each by
